@@ -1,0 +1,10 @@
+"""One module per ``poseagent`` sub-command; each exposes ``register(subparsers)``.
+
+``COMMANDS`` is the one list the CLI is built from.
+"""
+
+COMMANDS = (
+    "estimate",
+    "weights",
+    "table",
+)
