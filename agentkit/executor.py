@@ -112,12 +112,20 @@ class _Worker:
                     self._ready.wait()
                 fn, future = self._job
                 self._job = None
-            if future.set_running_or_notify_cancel():
-                try:
-                    future.set_result(fn())
-                except BaseException as e:  # handed to the caller, who decides what it means
-                    future.set_exception(e)
+            if not future.set_running_or_notify_cancel():
+                self._release(self)
+                continue
+            try:
+                result, error = fn(), None
+            except BaseException as e:  # handed to the caller, who decides what it means
+                result, error = None, e
+            # Back in the idle set before the caller wakes up, so its next call reuses this
+            # thread instead of racing it and starting another.
             self._release(self)
+            if error is None:
+                future.set_result(result)
+            else:
+                future.set_exception(error)
 
 
 class LiveExecutor:
@@ -170,8 +178,10 @@ class LiveExecutor:
             tool = self.registry.get(call.name)
             args = tool.parse_input(call.input)
             limit = self.limit_for(call.name)
-            raw = self._run_inline(tool, args, ctx) if limit is None else self._run_limited(
-                tool, args, ctx, limit
+            raw = (
+                self._run_inline(tool, args, ctx)
+                if limit is None
+                else self._run_limited(tool, args, ctx, limit)
             )
             output = tool.check_output(raw).model_dump(mode="json")
         except AgentKitError as e:

@@ -42,10 +42,10 @@ def configure_logging(level: str | int | None = None) -> None:
 
 
 def get_logger(name: str, **context: Any) -> FilteringBoundLogger:
-    """A structlog logger bound to ``logger=name``; configures quiet defaults on first use.
+    """A structlog logger bound to ``module=name``; configures quiet defaults on first use.
 
     The logger is a lazy proxy: configuration applied later by the application still takes effect.
     """
     if not structlog.is_configured():
         configure_logging()
-    return cast(FilteringBoundLogger, structlog.get_logger(logger=name, **context))
+    return cast(FilteringBoundLogger, structlog.get_logger(module=name, **context))

@@ -31,7 +31,9 @@ _MEDIA_TYPES: tuple[str, ...] = ("image/jpeg", "image/png", "image/gif", "image/
 class _Frozen(BaseModel):
     # extra="forbid": a typo in a hand-built block or a foreign field in a trace is an error,
     # not silently dropped data.
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    model_config = ConfigDict(
+        frozen=True, extra="forbid", json_schema_serialization_defaults_required=True
+    )
 
 
 class Base64Source(_Frozen):
@@ -86,10 +88,9 @@ class ImageBlock(_Frozen):
         """Reference an image file; the media type is guessed from the suffix when not given."""
         media_type = media_type or mimetypes.guess_type(str(path))[0]
         if media_type not in _MEDIA_TYPES:
-            raise ValueError(
-                f"image {str(path)!r} has media type {media_type!r} (known: {', '.join(_MEDIA_TYPES)})"
-            )
-        return cls(source=PathSource(path=str(path), media_type=media_type))  # type: ignore[arg-type]
+            known = ", ".join(_MEDIA_TYPES)
+            raise ValueError(f"image {str(path)!r} has media type {media_type!r} (known: {known})")
+        return cls(source=PathSource(path=str(path), media_type=media_type))
 
 
 class ToolUseBlock(_Frozen):

@@ -115,11 +115,11 @@ ScriptStep: TypeAlias = PlannerReply | ScriptFunction
 class ScriptedPlanner:
     """A planner driven by a script, for tests: no model, fully deterministic.
 
-    Built either from one function ``(messages) -> PlannerReply`` called every turn, or from a list
-    of steps, where step ``k`` answers turn ``k`` (counted from the assistant messages so far, so the
-    planner holds no state and can be reused for replay). A step is a fixed reply or a function of
-    the messages, e.g. one that reads :func:`agentkit.messages.last_tool_results`. Running past the
-    end of the list raises :class:`PlannerOutputError`.
+    Built either from one function ``(messages) -> PlannerReply`` called every turn, or from a
+    list of steps, where step ``k`` answers turn ``k`` (counted from the assistant messages so far,
+    so the planner holds no state and can be reused for replay). A step is a fixed reply or a
+    function of the messages, e.g. one that reads :func:`agentkit.messages.last_tool_results`.
+    Running past the end of the list raises :class:`PlannerOutputError`.
     """
 
     def __init__(

@@ -79,8 +79,11 @@ class Tool(ABC, Generic[InputT, OutputT]):
 
     def spec(self) -> dict[str, Any]:
         """The Anthropic ``tools=[...]`` entry: name, description, input_schema."""
-        return {"name": self.name, "description": self.description,
-                "input_schema": self.input_schema}
+        return {
+            "name": self.name,
+            "description": self.description,
+            "input_schema": self.input_schema,
+        }
 
     def parse_input(self, raw: Any) -> BaseModel:
         """Validate a raw JSON-like input against the schema, then build the input model."""
@@ -104,8 +107,10 @@ class Tool(ABC, Generic[InputT, OutputT]):
             raise ToolInputError(
                 f"invalid input for tool '{self.name}': field '{location}': {first_error['msg']}",
                 tool=self.name,
-                errors=[{"field": ".".join(str(p) for p in err["loc"]), "message": err["msg"]}
-                        for err in e.errors()[:10]],
+                errors=[
+                    {"field": ".".join(str(p) for p in err["loc"]), "message": err["msg"]}
+                    for err in e.errors()[:10]
+                ],
             ) from e
 
     def check_output(self, output: Any) -> BaseModel:

@@ -33,7 +33,10 @@ TRACE_VERSION = 1
 
 
 class _Event(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    # Defaults are written out in every line, so the (serialization) schema marks them required.
+    model_config = ConfigDict(
+        frozen=True, extra="forbid", json_schema_serialization_defaults_required=True
+    )
 
     seq: int = Field(ge=0, description="position of the event in the trace, from 0")
     t: float = Field(description="seconds since the run started (loop clock)")
@@ -245,7 +248,8 @@ def events_of_kind(events: Iterable[TraceEvent], kind: str) -> list[TraceEvent]:
 
 def trace_event_schema() -> dict[str, Any]:
     """The JSON Schema (draft 2020-12) that every line of a trace file satisfies."""
-    schema = TRACE_EVENT_ADAPTER.json_schema()
+    # Serialization mode: the schema describes lines as written (every field present).
+    schema = TRACE_EVENT_ADAPTER.json_schema(mode="serialization")
     return {
         "$schema": "https://json-schema.org/draft/2020-12/schema",
         "title": "agentkit trace event",

@@ -17,9 +17,14 @@ from agentkit.trace import render_schema, write_schema
 def default_schema_path() -> Path:
     """``traces/trace_event.schema.json`` of the project (the ``traces`` package holds it)."""
     # Imported here, not at module level: agentkit itself does not depend on the project layout.
-    from traces import SCHEMA_PATH
+    import traces
 
-    return SCHEMA_PATH
+    schema_path = getattr(traces, "SCHEMA_PATH", None)
+    if schema_path is None:
+        # An editable install made before traces/__init__.py existed maps traces/ as a namespace
+        # package (no SCHEMA_PATH); `pip install -e .` again fixes it, this keeps working meanwhile.
+        schema_path = Path(next(iter(traces.__path__))) / "trace_event.schema.json"
+    return Path(schema_path)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
