@@ -4,7 +4,9 @@
 """
 
 COMMANDS = (
+    "data",
     "estimate",
     "weights",
     "table",
+    "run",
 )

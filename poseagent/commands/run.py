@@ -1,0 +1,133 @@
+"""``poseagent run``: the agent on one pair (JSON result + trace) or on a whole data set."""
+
+from __future__ import annotations
+
+import argparse
+import re
+import time
+from pathlib import Path
+
+from pydantic import ValidationError
+from tqdm import tqdm
+
+from agents.pose_agent import AgentResult, PoseAgent
+from poseagent.commands._common import parse_intrinsics, print_json
+from poseagent.errors import CommandError
+from policies.fixed_order import FixedOrderPlanner
+from tools.core.dataset import DatasetFormatError, load_dataset
+from tools.core.metrics import FAILURE_ERROR_DEG, summarize_errors
+from tools.core.pair import ImagePair
+from tools.estimators.registry import DEFAULT_ESTIMATORS, estimator_names
+
+DEFAULT_OUT = Path("runs/latest")
+
+
+def _safe_name(pair_id: str) -> str:
+    return re.sub(r"[^A-Za-z0-9._-]+", "_", pair_id)[:120]
+
+
+def build_agent(args: argparse.Namespace) -> PoseAgent:
+    names = args.estimators.split(",") if args.estimators else list(DEFAULT_ESTIMATORS)
+    known = estimator_names()
+    for name in names:
+        if name not in known:
+            raise CommandError(f"unknown estimator '{name}' (known: {', '.join(known)})")
+    try:
+        return PoseAgent(FixedOrderPlanner(names), names, seed=args.seed,
+                         tool_time_limit_s=args.tool_time_limit)
+    except ValueError as e:
+        raise CommandError(str(e)) from e
+
+
+def summary_table(results: list[AgentResult]) -> str:
+    scored = [r for r in results if r.e_R is not None and r.e_t is not None]
+    lines = ["| pairs | AUC@5 | AUC@10 | AUC@20 | mAA@10 | failed | estimators run / pair | s / pair |",
+             "|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    failed = sum(r.status != "ok" for r in results)
+    executed = sum(len(r.executed) for r in results) / max(1, len(results))
+    seconds = sum(r.latency_s.get("total", 0.0) for r in results) / max(1, len(results))
+    if scored:
+        errors = [max(r.e_R or 0.0, r.e_t or 0.0) if r.status == "ok" else FAILURE_ERROR_DEG
+                  for r in scored]
+        s = summarize_errors(errors)
+        accuracy = f"{s['auc@5']:.3f} | {s['auc@10']:.3f} | {s['auc@20']:.3f} | {s['maa@10']:.3f}"
+    else:
+        accuracy = "– | – | – | –"
+    lines.append(f"| {len(results)} | {accuracy} | {failed} | {executed:.2f} | {seconds:.2f} |")
+    return "\n".join(lines)
+
+
+def run_pair(args: argparse.Namespace) -> int:
+    if args.K0 is None or args.K1 is None:
+        raise CommandError("a single pair needs --K0 and --K1")
+    try:
+        pair = ImagePair(pair_id=args.pair_id, image0=args.image0.resolve(),
+                         image1=args.image1.resolve(),
+                         K0=parse_intrinsics(args.K0, "--K0"), K1=parse_intrinsics(args.K1, "--K1"))
+    except ValidationError as e:
+        raise CommandError(e.errors()[0]["msg"]) from e
+    args.out.mkdir(parents=True, exist_ok=True)
+    trace = args.out / f"{_safe_name(pair.pair_id)}.trace.jsonl"
+    result = build_agent(args).run(pair, trace_path=trace)
+    print_json(result.model_dump(mode="json"))
+    return 0 if result.status == "ok" else 1
+
+
+def run_dataset(args: argparse.Namespace) -> int:
+    try:
+        dataset = load_dataset(args.data)
+    except DatasetFormatError as e:
+        raise CommandError(str(e)) from e
+    pairs = dataset.pairs[: args.limit] if args.limit else dataset.pairs
+    agent = build_agent(args)
+    traces = args.out / "traces"
+    traces.mkdir(parents=True, exist_ok=True)
+    results: list[AgentResult] = []
+    start = time.perf_counter()
+    with (args.out / "results.jsonl").open("w", encoding="utf-8") as handle:
+        for pair in tqdm(pairs, unit="pair", disable=args.quiet, dynamic_ncols=True):
+            result = agent.run(pair, trace_path=traces / f"{_safe_name(pair.pair_id)}.jsonl")
+            results.append(result)
+            handle.write(result.model_dump_json() + "\n")
+            handle.flush()
+    table = summary_table(results)
+    failures = [r for r in results if r.status != "ok"]
+    report = [f"# PoseAgent run on `{dataset.name}`", "",
+              f"{len(results)} pairs in {time.perf_counter() - start:.1f} s; traces in "
+              f"`{traces}`.", "", table, ""]
+    if failures:
+        report += ["Failed pairs:", ""] + [f"- `{r.pair_id}`: {r.reason}" for r in failures]
+    (args.out / "summary.md").write_text("\n".join(report) + "\n", encoding="utf-8")
+    print("\n".join(report))
+    return 0
+
+
+def dispatch(args: argparse.Namespace) -> int:
+    if args.data is not None:
+        if args.image0 or args.image1:
+            raise CommandError("give either IMAGE0 IMAGE1 or --data, not both")
+        return run_dataset(args)
+    if not (args.image0 and args.image1):
+        raise CommandError("give IMAGE0 IMAGE1 (with --K0/--K1) or --data DIR")
+    return run_pair(args)
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("run", help="run the agent on one pair or a data set")
+    parser.add_argument("image0", nargs="?", type=Path)
+    parser.add_argument("image1", nargs="?", type=Path)
+    parser.add_argument("--K0", help="intrinsics of image 0: fx,fy,cx,cy or 9 values")
+    parser.add_argument("--K1", help="intrinsics of image 1: fx,fy,cx,cy or 9 values")
+    parser.add_argument("--pair-id", default="pair", help="id of a single pair (names its trace)")
+    parser.add_argument("--data", type=Path, help="a pairs.jsonl data-set folder")
+    parser.add_argument("--limit", type=int, help="only the first N pairs of --data")
+    parser.add_argument("--estimators", help="comma-separated candidate estimators "
+                                             f"(default: {','.join(DEFAULT_ESTIMATORS)})")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--tool-time-limit", type=float, default=120.0,
+                        help="seconds before a tool call is recorded as timed out")
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT,
+                        help=f"folder for traces and results (default: {DEFAULT_OUT})")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.set_defaults(func=dispatch)
+
