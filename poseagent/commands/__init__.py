@@ -6,6 +6,7 @@
 COMMANDS = (
     "data",
     "estimate",
+    "profile",
     "weights",
     "table",
     "run",

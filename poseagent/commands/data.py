@@ -47,6 +47,7 @@ def command_line(parser: argparse.ArgumentParser, args: argparse.Namespace) -> s
 
 
 def convert(args: argparse.Namespace) -> int:
+    """``poseagent data convert FORMAT SRC OUT``: run the format's converter."""
     spec: ConverterSpec = args.spec
     src, out = Path(args.src), Path(args.out)
     if not src.exists():
@@ -56,6 +57,8 @@ def convert(args: argparse.Namespace) -> int:
         result = spec.run_from_args(src, out, args, common_options_from_args(args), command)
     except (ConverterError, DatasetFormatError) as e:
         raise CommandError(str(e)) from e
+    except OSError as e:  # unreadable source, full disk, no permission: a user problem too
+        raise CommandError(f"{e.filename or out}: {e.strerror or e}") from e
     scenes = ", ".join(result.scenes)
     print(
         f"{result.out}: {result.pairs} pairs ({result.candidates} candidates) over "
@@ -65,12 +68,14 @@ def convert(args: argparse.Namespace) -> int:
 
 
 def formats(args: argparse.Namespace) -> int:
+    """``poseagent data formats``: list the registry's formats."""
     for spec in FORMATS:
         print(f"{spec.name:14s} {spec.summary}")
     return 0
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``data convert FORMAT`` (one sub-parser per registry format) and ``data formats``."""
     parser = subparsers.add_parser("data", help="convert public data-set formats to pairs.jsonl")
     actions = parser.add_subparsers(dest="data_command", required=True, metavar="ACTION")
     convert_parser = actions.add_parser(

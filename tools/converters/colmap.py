@@ -135,6 +135,7 @@ def _pose(values: np.ndarray, where: str) -> np.ndarray:
 def _camera(
     camera_id: int, model: str, width: int, height: int, params: tuple[float, ...], where: str
 ) -> Camera:
+    """A validated :class:`Camera` (parameter count checked for known models)."""
     expected = PARAM_COUNTS.get(model)
     if expected is not None and len(params) != expected:
         raise ConverterError(

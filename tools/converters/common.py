@@ -235,6 +235,7 @@ class CommonOptions:
     overwrite: bool = False
 
     def validate(self) -> None:
+        """Raise :class:`ConverterError` on an impossible combination."""
         if self.image_mode not in IMAGE_MODES:
             raise ConverterError(
                 f"image mode must be one of {IMAGE_MODES}, got {self.image_mode!r}"
@@ -289,6 +290,7 @@ def _safe_relative(name: str, where: str) -> str:
 
 
 def _target_size(width: int, height: int, image: SourceImage) -> tuple[int, int]:
+    """The stored ``(width, height)`` of an image that is ``width×height`` on disk."""
     if image.size is not None:
         return image.size
     if image.long_side is not None and max(width, height) > image.long_side:
@@ -338,6 +340,7 @@ class ImageStore:
         return target, K
 
     def _materialize(self, image: SourceImage, target: Path) -> np.ndarray:
+        """Write ``image`` to ``target`` (copy, link or re-encode); return its K."""
         K = np.asarray(image.K, dtype=np.float64)
         needs_pixels = (
             image.K_size is not None
@@ -354,7 +357,7 @@ class ImageStore:
         height, width = pixels.shape[:2]
         ref_w, ref_h = image.K_size if image.K_size is not None else (width, height)
         if (ref_w, ref_h) != (width, height):
-            _check_aspect(ref_w, ref_h, width, height, image)
+            _check_aspect((width, height), (ref_w, ref_h), image, "the size its intrinsics are for")
             K = scale_intrinsics(K, width / ref_w, height / ref_h)
         changed = False
         if image.distortion is not None and any(image.distortion):
@@ -364,7 +367,7 @@ class ImageStore:
             changed = True
         out_w, out_h = _target_size(width, height, image)
         if (out_w, out_h) != (width, height):
-            _check_aspect(width, height, out_w, out_h, image)
+            _check_aspect((width, height), (out_w, out_h), image, "the requested size")
             shrinking = out_w * out_h < width * height
             pixels = cv2.resize(
                 pixels,
@@ -398,13 +401,16 @@ class ImageStore:
         self.reencoded += 1
 
 
-def _check_aspect(w0: int, h0: int, w1: int, h1: int, image: SourceImage) -> None:
-    change = abs((w1 / w0) / (h1 / h0) - 1.0)
+def _check_aspect(
+    actual: tuple[int, int], other: tuple[int, int], image: SourceImage, what: str
+) -> None:
+    """Refuse a rescale that changes the aspect ratio by more than ``MAX_ASPECT_CHANGE``."""
+    change = abs((other[0] / actual[0]) / (other[1] / actual[1]) - 1.0)
     if change > MAX_ASPECT_CHANGE:
         where = image.origin or str(image.path)
         raise ConverterError(
-            f"{where}: {image.path} is {w0}x{h0} where {w1}x{h1} is expected (the aspect ratio "
-            "differs, so the intrinsics cannot be scaled to it: wrong image folder?)"
+            f"{where}: {image.path} is {actual[0]}x{actual[1]} but {what} is "
+            f"{other[0]}x{other[1]}, a different aspect ratio (wrong image folder or size?)"
         )
 
 
@@ -482,6 +488,7 @@ def _prepare_output(out: Path, overwrite: bool) -> None:
 def _source_markdown(
     info: SourceInfo, result: ConversionResult, store: ImageStore, common: CommonOptions
 ) -> str:
+    """The text of ``SOURCE.md`` (no timestamps, so reruns write identical files)."""
     scenes = ", ".join(result.scenes)
     command = info.command or f"(Python call: {info.converter})"
     images = {
@@ -511,6 +518,10 @@ def _source_markdown(
         f"- **Ground truth:** {info.ground_truth} `T_0to1` is the 4x4 `cam1_from_cam0` "
         "(x1 = R x0 + t); K is for the stored image files.",
         f"- **Licence:** {info.licence}",
+        "- **Convention check:** not run at conversion time (there is no estimator here); the "
+        "converter's tests check `cam1_from_cam0` against synthetic scenes with known poses. "
+        "Before trusting a new source, compare a classical estimator's error under T_0to1 and "
+        "under its inverse.",
     ]
     lines += [f"- {note}" for note in info.notes]
     return "\n".join(lines) + "\n"
@@ -569,6 +580,7 @@ def write_dataset(
 
 
 def _build_pair(draft: PairDraft, store: ImageStore) -> ImagePair:
+    """Stage a draft's images and build the validated :class:`ImagePair`."""
     path0, K0 = store.add(draft.image0)
     path1, K1 = store.add(draft.image1)
     where = draft.origin or draft.pair_id

@@ -128,10 +128,11 @@ def collect(src: Path, options: KittiOptions) -> tuple[list[PairDraft], list[str
     notes: list[str] = []
     image_dir_name = f"image_{options.camera}"
     for sequence, folder, poses_path in _layout(Path(src), options):
+        # Poses first: a sequence without ground truth (11-21) is the likelier mistake.
+        poses = read_poses(poses_path)
         K, cam_from_cam0 = read_calibration(
             require_file(folder / "calib.txt", "KITTI calib.txt"), options.camera
         )
-        poses = read_poses(poses_path)
         image_dir = require_dir(folder / image_dir_name, f"KITTI image folder {image_dir_name}")
         frames = []
         for path in sorted(image_dir.glob("*.png")):

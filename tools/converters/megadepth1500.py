@@ -70,6 +70,7 @@ def scene_of(path: Path) -> str:
 
 
 def _load(path: Path) -> dict[str, Any]:
+    """The required arrays of a scene-info file (refusing anything that is not an npz)."""
     require_file(path, "scene-info file")
     with path.open("rb") as handle:
         # np.load with allow_pickle would unpickle a non-npz file outright: only open zip files.
@@ -127,6 +128,7 @@ class _SceneInfo:
     pair_infos: Any
 
     def image(self, index: int, where: str, root: Path, long_side: int | None) -> SourceImage:
+        """Image ``index`` as a :class:`SourceImage` under ``root``."""
         relative = self.image_paths[index]
         if relative is None or self.intrinsics[index] is None:
             raise ConverterError(f"{where}: image {index} has no path or intrinsics")
@@ -142,6 +144,7 @@ class _SceneInfo:
         )
 
     def cam_from_world(self, index: int, where: str) -> np.ndarray:
+        """The validated 4×4 world→camera pose of image ``index``."""
         if self.poses[index] is None:
             raise ConverterError(f"{where}: image {index} has no pose")
         return rigid_matrix(
@@ -150,6 +153,7 @@ class _SceneInfo:
 
 
 def _read(path: Path) -> _SceneInfo:
+    """Load one scene-info file and check its per-image arrays agree in length."""
     arrays = _load(path)
     image_paths, intrinsics, poses = arrays["image_paths"], arrays["intrinsics"], arrays["poses"]
     if not len(image_paths) == len(intrinsics) == len(poses):

@@ -222,6 +222,7 @@ def collect_loftr(path: Path, options: ScanNetOptions) -> tuple[list[PairDraft],
         intrinsics = _load_npz(intrinsics_path, "intrinsics file")[0]
 
     def camera(scene: str, where: str) -> tuple[np.ndarray, tuple[int, int] | None]:
+        """``(K, the size K is for)`` of a scene: LoFTR's npz, else raw ScanNet's file."""
         if intrinsics is not None:
             if scene not in intrinsics:
                 raise ConverterError(f"{intrinsics_path}: no intrinsics for {scene} ({where})")
@@ -261,6 +262,7 @@ def collect_loftr(path: Path, options: ScanNetOptions) -> tuple[list[PairDraft],
     pose_cache: dict[Path, np.ndarray] = {}
 
     def world_from_cam(scene: str, frame: str) -> np.ndarray:
+        """The camera-to-world pose of a frame, read once."""
         pose_path = root / scene / "pose" / f"{frame}.txt"
         if pose_path not in pose_cache:
             values = [
