@@ -15,19 +15,20 @@ Usage::
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, field_validator
+from pydantic import BaseModel, ConfigDict, field_serializer, field_validator
 
-from agentkit.tool import ToolContext
+from agentkit.tool import Tool, ToolContext
 from tools.core.images import ImageLoadError
 from tools.core.pair import ImagePair
 from tools.profilers import cache
-from tools.profilers.base import NAN, ProfileOutput, ProfilerTool, ProfileStatus
+from tools.profilers.base import NAN, ProfileInput, ProfileOutput, ProfilerTool, ProfileStatus
 from tools.profilers.images import PROFILE_LONG_SIDE, PairImages, load_pair, pair_from_arrays
 from tools.profilers.registry import default_profilers
 from tools.profilers.schema import FEATURE_SCHEMA_VERSION, feature_names
@@ -66,12 +67,15 @@ class PairProfile(BaseModel):
         order = list(self.features) if names is None else list(names)
         return np.array([self.features.get(name, NAN) for name in order], dtype=np.float64)
 
+    @field_serializer("features", when_used="json")
+    def _nan_is_null(self, features: dict[str, float]) -> dict[str, float | None]:
+        # Also in model_dump(mode="json"), which agentkit uses for tool outputs and traces
+        # (ser_json_inf_nan only covers model_dump_json).
+        return {name: None if math.isnan(value) else value for name, value in features.items()}
+
     def json_dict(self) -> dict[str, Any]:
         """A JSON-ready dict with NaN features as None."""
-        payload = self.model_dump()
-        payload["features"] = {name: None if math.isnan(value) else value
-                               for name, value in self.features.items()}
-        return payload
+        return self.model_dump(mode="json")
 
 
 def _run_order(tools: Sequence[ProfilerTool]) -> list[ProfilerTool]:
@@ -138,25 +142,30 @@ class ProfilingAgent:
         if self._set_up:
             return
         for tool in self.tools:
-            try:
+            # A failing setup is recorded per pair by _run_tool; it must not crash the agent.
+            with contextlib.suppress(Exception):
                 tool.setup()
-            except Exception:  # recorded per pair by _run_tool; setup must not crash the agent
-                pass
         self._set_up = True
 
-    def profile(self, image0: str, image1: str, K0: Any, K1: Any,
-                ctx: ToolContext | None = None) -> PairProfile:
+    def profile(
+        self, image0: str, image1: str, K0: Any, K1: Any, ctx: ToolContext | None = None
+    ) -> PairProfile:
         """Profile two image files; ``K0``/``K1`` are 3×3 in pixels of the files."""
         K0, K1 = np.asarray(K0, dtype=np.float64), np.asarray(K1, dtype=np.float64)
         return self._run(lambda: load_pair(image0, image1, K0, K1, self.long_side), ctx)
 
     def profile_pair(self, pair: ImagePair, ctx: ToolContext | None = None) -> PairProfile:
         """Profile a data-set pair."""
-        return self.profile(str(pair.image0), str(pair.image1), pair.K0_matrix, pair.K1_matrix,
-                            ctx)
+        return self.profile(str(pair.image0), str(pair.image1), pair.K0_matrix, pair.K1_matrix, ctx)
 
-    def profile_arrays(self, image0: np.ndarray, image1: np.ndarray, K0: Any, K1: Any,
-                       ctx: ToolContext | None = None) -> PairProfile:
+    def profile_arrays(
+        self,
+        image0: np.ndarray,
+        image1: np.ndarray,
+        K0: Any,
+        K1: Any,
+        ctx: ToolContext | None = None,
+    ) -> PairProfile:
         """Profile two in-memory images (any dtype / channel count ``to_rgb8`` accepts)."""
         K0, K1 = np.asarray(K0, dtype=np.float64), np.asarray(K1, dtype=np.float64)
         return self._run(lambda: pair_from_arrays(image0, image1, K0, K1, self.long_side), ctx)
@@ -189,12 +198,16 @@ class ProfilingAgent:
         return PairProfile(
             features={name: values.get(name, NAN) for name in self.feature_names},
             tools_run=[tool.name for tool in self.tools] if images is not None else [],
-            timings_s=timings, status=status, reasons=reasons, groups=self.groups,
+            timings_s=timings,
+            status=status,
+            reasons=reasons,
+            groups=self.groups,
         )
 
     @staticmethod
-    def _run_tool(tool: ProfilerTool, images: PairImages, ctx: ToolContext,
-                  timings: dict[str, float]) -> ProfileOutput:
+    def _run_tool(
+        tool: ProfilerTool, images: PairImages, ctx: ToolContext, timings: dict[str, float]
+    ) -> ProfileOutput:
         start = time.perf_counter()
         try:
             output = tool.profile(images, ctx)
@@ -202,3 +215,31 @@ class ProfilingAgent:
             output = tool.nan_output("failed", f"{type(e).__name__}: {e}")
         timings[tool.name] = time.perf_counter() - start
         return output
+
+
+class ProfilePairTool(Tool[ProfileInput, PairProfile]):
+    """The profiling agent as one typed tool, ``profile_pair``, for the PoseAgent loop.
+
+    Its output is the :class:`PairProfile` (NaN features as JSON ``null``); the run context it
+    is called with keeps the images, matches and descriptors for the later tools of the run.
+    """
+
+    input_model = ProfileInput
+    output_model = PairProfile
+
+    def __init__(self, agent: ProfilingAgent | None = None, name: str = "profile_pair") -> None:
+        super().__init__(
+            name,
+            "Profile the image pair: image quality, ORB and XFeat match statistics, two-view "
+            "geometry (H/F/E inlier ratios, rotation, parallax), optical flow, appearance "
+            "change and scene cues, as one flat feature vector (null where not computable).",
+        )
+        self.agent = agent or ProfilingAgent()
+
+    def run(self, args: ProfileInput, ctx: ToolContext) -> PairProfile:
+        if args.long_side != self.agent.long_side:
+            raise ValueError(
+                f"this profiling agent works at {self.agent.long_side} px, got long_side="
+                f"{args.long_side}"
+            )
+        return self.agent.profile(args.image0, args.image1, args.K0, args.K1, ctx)

@@ -43,17 +43,22 @@ class AppearanceConfig(BaseModel):
 
 
 def cosine_distance(a: np.ndarray, b: np.ndarray) -> float:
-    """1 - cos(a, b); NaN when either vector is zero."""
+    """1 - cos(a, b) in [0, 2] (round-off clipped); NaN when either vector is zero."""
     norms = float(np.linalg.norm(a) * np.linalg.norm(b))
-    return 1.0 - float(a @ b) / norms if norms > 0 else NAN
+    return float(np.clip(1.0 - float(a @ b) / norms, 0.0, 2.0)) if norms > 0 else NAN
 
 
 def color_histogram(rgb: np.ndarray, config: AppearanceConfig) -> np.ndarray:
     """Normalised hue-saturation histogram (flattened) of an RGB image, dark pixels excluded."""
     hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
     mask = (hsv[..., 2] >= config.min_value).astype(np.uint8)
-    histogram = cv2.calcHist([hsv], [0, 1], mask, [config.hue_bins, config.saturation_bins],
-                             [0, 180, 0, 256]).ravel().astype(np.float64)
+    histogram = (
+        cv2.calcHist(
+            [hsv], [0, 1], mask, [config.hue_bins, config.saturation_bins], [0, 180, 0, 256]
+        )
+        .ravel()
+        .astype(np.float64)
+    )
     total = histogram.sum()
     return histogram / total if total > 0 else histogram
 
@@ -61,8 +66,9 @@ def color_histogram(rgb: np.ndarray, config: AppearanceConfig) -> np.ndarray:
 def gist_descriptor(gray: np.ndarray, config: AppearanceConfig) -> np.ndarray:
     """Magnitude-weighted unsigned gradient-orientation histograms over a coarse cell grid."""
     image = gray.astype(np.float32)
-    magnitude, angle = cv2.cartToPolar(cv2.Sobel(image, cv2.CV_32F, 1, 0),
-                                       cv2.Sobel(image, cv2.CV_32F, 0, 1))
+    magnitude, angle = cv2.cartToPolar(
+        cv2.Sobel(image, cv2.CV_32F, 1, 0), cv2.Sobel(image, cv2.CV_32F, 0, 1)
+    )
     bins = ((angle % np.pi) / np.pi * config.gist_bins).astype(int) % config.gist_bins
     height, width = gray.shape
     cells = config.gist_cells
@@ -70,14 +76,17 @@ def gist_descriptor(gray: np.ndarray, config: AppearanceConfig) -> np.ndarray:
     columns = np.minimum(np.arange(width) * cells // width, cells - 1)
     cell = rows[:, None] * cells + columns[None, :]
     index = (cell * config.gist_bins + bins).ravel()
-    return np.bincount(index, weights=magnitude.ravel(),
-                       minlength=cells * cells * config.gist_bins)
+    return np.bincount(index, weights=magnitude.ravel(), minlength=cells * cells * config.gist_bins)
 
 
 def thumbnail_distance(view0: ProfileView, view1: ProfileView, size: tuple[int, int]) -> float:
     """1 - normalised cross-correlation of tiny gray thumbnails (NaN if either is flat)."""
-    a, b = (cv2.resize(view.thumbnail(160, gray=True), size, interpolation=cv2.INTER_AREA)
-            .astype(np.float64).ravel() for view in (view0, view1))
+    a, b = (
+        cv2.resize(view.thumbnail(160, gray=True), size, interpolation=cv2.INTER_AREA)
+        .astype(np.float64)
+        .ravel()
+        for view in (view0, view1)
+    )
     a, b = a - a.mean(), b - b.mean()
     return cosine_distance(a, b)
 
@@ -90,20 +99,26 @@ class AppearanceProfiler(ProfilerTool):
     requires = ("profile_xfeat",)
 
     def __init__(self, config: AppearanceConfig | None = None) -> None:
-        super().__init__("Global appearance change between the views: colour-histogram, "
-                         "gradient-layout, thumbnail and pooled-XFeat-descriptor distances.")
+        super().__init__(
+            "Global appearance change between the views: colour-histogram, "
+            "gradient-layout, thumbnail and pooled-XFeat-descriptor distances."
+        )
         self.config = config or AppearanceConfig()
 
     def compute(self, images: PairImages, ctx: ToolContext) -> ProfileResult:
         config = self.config
         view0, view1 = images.views
-        colors = [color_histogram(view.thumbnail(config.long_side), config)
-                  for view in images.views]
-        gists = [gist_descriptor(view.thumbnail(config.long_side, gray=True), config)
-                 for view in images.views]
+        colors = [
+            color_histogram(view.thumbnail(config.long_side), config) for view in images.views
+        ]
+        gists = [
+            gist_descriptor(view.thumbnail(config.long_side, gray=True), config)
+            for view in images.views
+        ]
         values = {
             "appearance_color_dist": 1.0 - float(np.sum(np.sqrt(colors[0] * colors[1])))
-            if colors[0].sum() > 0 and colors[1].sum() > 0 else NAN,
+            if colors[0].sum() > 0 and colors[1].sum() > 0
+            else NAN,
             "appearance_gist_dist": cosine_distance(gists[0], gists[1]),
             "appearance_thumbnail_dist": thumbnail_distance(view0, view1, config.thumbnail_size),
         }

@@ -43,8 +43,9 @@ class ProfileInput(BaseModel):
     image1: str = Field(description="path of image 1")
     K0: Matrix3 = Field(description="3x3 intrinsics of image 0, pixels of the file")
     K1: Matrix3 = Field(description="3x3 intrinsics of image 1, pixels of the file")
-    long_side: int = Field(PROFILE_LONG_SIDE, ge=64, le=4096,
-                           description="long side, px, the profile is computed at")
+    long_side: int = Field(
+        PROFILE_LONG_SIDE, ge=64, le=4096, description="long side, px, the profile is computed at"
+    )
 
 
 class ProfileOutput(BaseModel):
@@ -66,8 +67,7 @@ def feature_output_model(tool: str, class_name: str) -> type[ProfileOutput]:
     """Generate ``tool``'s output model from the schema: one described float field a feature."""
     names = tuple(tool_feature_names(tool))
     fields: dict[str, Any] = {
-        name: (float, Field(NAN, description=FEATURES_BY_NAME[name].description))
-        for name in names
+        name: (float, Field(NAN, description=FEATURES_BY_NAME[name].description)) for name in names
     }
     model: type[ProfileOutput] = create_model(class_name, __base__=ProfileOutput, **fields)
     model.feature_names = names
@@ -92,8 +92,9 @@ def finite_or_nan(value: float | np.floating[Any] | None) -> float:
     return number if math.isfinite(number) else NAN
 
 
-def combine_views(first: dict[str, float], second: dict[str, float],
-                  cross: dict[str, CrossView] | None = None) -> dict[str, float]:
+def combine_views(
+    first: dict[str, float], second: dict[str, float], cross: dict[str, CrossView] | None = None
+) -> dict[str, float]:
     """Per-image values → ``base_0``, ``base_1`` and the cross-view ``base_<kind>`` feature.
 
     ``cross`` maps a base name to its cross-view kind (default ``absdiff``); the kinds are the
@@ -121,8 +122,11 @@ def pair_images(args: ProfileInput, ctx: ToolContext) -> PairImages:
     source = (args.image0, args.image1, args.long_side)
     images = ctx.cache.get(cache.IMAGES)
     if not isinstance(images, PairImages) or images.source != source:
-        images = load_pair(args.image0, args.image1, np.asarray(args.K0), np.asarray(args.K1),
-                           args.long_side)
+        # A new pair: what earlier tools left for the previous one must not leak into this one.
+        cache.clear_profile_entries(ctx.cache)
+        images = load_pair(
+            args.image0, args.image1, np.asarray(args.K0), np.asarray(args.K1), args.long_side
+        )
         ctx.cache[cache.IMAGES] = images
     return images
 
@@ -168,8 +172,9 @@ class ProfilerTool(Tool[ProfileInput, ProfileOutput]):
         cache.published_features(ctx.cache).update(output.features())
         return output
 
-    def make_output(self, values: dict[str, float], status: ProfileStatus,
-                    message: str = "") -> ProfileOutput:
+    def make_output(
+        self, values: dict[str, float], status: ProfileStatus, message: str = ""
+    ) -> ProfileOutput:
         clean = {name: finite_or_nan(value) for name, value in values.items()}
         return self.output_model(status=status, message=message, **clean)
 

@@ -45,8 +45,7 @@ XFEAT_CORRESPONDENCES = "correspondences/profile_xfeat"
 XFEAT_FEATURES = "profile/xfeat_features"
 ROTATIONS = "profile/rotations"
 
-ALL_KEYS = (IMAGES, FEATURES, ORB_CORRESPONDENCES, XFEAT_CORRESPONDENCES, XFEAT_FEATURES,
-            ROTATIONS)
+ALL_KEYS = (IMAGES, FEATURES, ORB_CORRESPONDENCES, XFEAT_CORRESPONDENCES, XFEAT_FEATURES, ROTATIONS)
 
 
 def published_features(cache: dict[str, Any]) -> dict[str, float]:

@@ -34,6 +34,22 @@ class FlowConfig(BaseModel):
     iterations: int = Field(3, ge=1)
     poly_n: int = Field(5, ge=5)
     poly_sigma: float = Field(1.1, gt=0)
+    # Fraction of the width/height cut from each side before the flow statistics.
+    border_fraction: float = Field(0.1, ge=0, lt=0.5)
+    # Fraction of flow vectors (closest to the median) the spatial spread is measured on.
+    spread_keep: float = Field(0.9, gt=0, le=1)
+
+
+def trimmed_spread(vectors: np.ndarray, keep: float) -> float:
+    """RMS distance of (N, 2) flow vectors from their median, over the ``keep`` fraction closest.
+
+    Farneback fails locally (occlusions, texture-less patches, large motion) with huge vectors;
+    trimming the largest deviations keeps those few from dominating, while a real second motion
+    covering a good part of the image (a near object under translation) still counts.
+    """
+    deviations = np.linalg.norm(vectors - np.median(vectors, axis=0), axis=1)
+    kept = np.sort(deviations)[: max(1, int(keep * len(deviations)))]
+    return float(np.sqrt(np.mean(kept**2)))
 
 
 class FlowProfiler(ProfilerTool):
@@ -43,8 +59,10 @@ class FlowProfiler(ProfilerTool):
     output_model = FlowOutput
 
     def __init__(self, config: FlowConfig | None = None) -> None:
-        super().__init__("Dense Farneback optical flow at 160 px: median and 90th-percentile "
-                         "magnitude, spatial spread of the flow field and the warp residual.")
+        super().__init__(
+            "Dense Farneback optical flow at 160 px: median and 90th-percentile "
+            "magnitude, spatial spread of the flow field and the warp residual."
+        )
         self.config = config or FlowConfig()
 
     def compute(self, images: PairImages, ctx: ToolContext) -> ProfileResult:
@@ -57,19 +75,40 @@ class FlowProfiler(ProfilerTool):
             # the normalised statistics tolerate.
             gray1 = cv2.resize(gray1, (width, height), interpolation=cv2.INTER_AREA)
         flow = cv2.calcOpticalFlowFarneback(
-            gray0, gray1, None, config.pyramid_scale, config.levels, config.window,
-            config.iterations, config.poly_n, config.poly_sigma, 0)
+            gray0,
+            gray1,
+            None,
+            config.pyramid_scale,
+            config.levels,
+            config.window,
+            config.iterations,
+            config.poly_n,
+            config.poly_sigma,
+            0,
+        )
         diagonal = float(np.hypot(width, height))
-        magnitude = np.linalg.norm(flow, axis=2) / diagonal
-        spread = float(np.sqrt(flow[..., 0].var() + flow[..., 1].var())) / diagonal
-        columns, rows = np.meshgrid(np.arange(width, dtype=np.float32),
-                                    np.arange(height, dtype=np.float32))
-        warped = cv2.remap(gray1, columns + flow[..., 0], rows + flow[..., 1], cv2.INTER_LINEAR,
-                           borderMode=cv2.BORDER_REPLICATE)
+        # Content entering at the borders has no correspondence and gets arbitrary flow, which
+        # would dominate the spread of a plain shift: statistics use the inner field only.
+        my, mx = round(height * config.border_fraction), round(width * config.border_fraction)
+        inner = flow[my : height - my, mx : width - mx]
+        magnitude = np.linalg.norm(inner, axis=2) / diagonal
+        spread = trimmed_spread(inner.reshape(-1, 2), config.spread_keep) / diagonal
+        columns, rows = np.meshgrid(
+            np.arange(width, dtype=np.float32), np.arange(height, dtype=np.float32)
+        )
+        warped = cv2.remap(
+            gray1,
+            columns + flow[..., 0],
+            rows + flow[..., 1],
+            cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_REPLICATE,
+        )
         residual = float(np.mean(np.abs(gray0.astype(np.float32) - warped))) / 255.0
-        return ProfileResult({
-            "flow_magnitude_median": float(np.median(magnitude)),
-            "flow_magnitude_p90": float(np.percentile(magnitude, 90)),
-            "flow_spatial_std": spread,
-            "flow_warp_residual": residual,
-        })
+        return ProfileResult(
+            {
+                "flow_magnitude_median": float(np.median(magnitude)),
+                "flow_magnitude_p90": float(np.percentile(magnitude, 90)),
+                "flow_spatial_std": spread,
+                "flow_warp_residual": residual,
+            }
+        )

@@ -78,8 +78,9 @@ class PairImages:
         return self.view0, self.view1
 
 
-def make_view(image: np.ndarray, K: np.ndarray, long_side: int = PROFILE_LONG_SIDE,
-              name: str = "image") -> ProfileView:
+def make_view(
+    image: np.ndarray, K: np.ndarray, long_side: int = PROFILE_LONG_SIDE, name: str = "image"
+) -> ProfileView:
     """Resize any image array (gray, RGB, RGBA; any dtype) so its long side is ``long_side``."""
     rgb = to_rgb8(image, name=name)
     height, width = rgb.shape[:2]
@@ -90,20 +91,35 @@ def make_view(image: np.ndarray, K: np.ndarray, long_side: int = PROFILE_LONG_SI
         rgb = cv2.resize(rgb, (new_w, new_h), interpolation=interpolation)
     sx, sy = new_w / width, new_h / height
     K_scaled = scale_intrinsics(np.asarray(K, dtype=np.float64), sx, sy)
-    return ProfileView(rgb=rgb, gray=to_gray(rgb), K=K_scaled, scale=(sx, sy),
-                       original_size=(width, height))
+    return ProfileView(
+        rgb=rgb, gray=to_gray(rgb), K=K_scaled, scale=(sx, sy), original_size=(width, height)
+    )
 
 
-def pair_from_arrays(image0: np.ndarray, image1: np.ndarray, K0: np.ndarray, K1: np.ndarray,
-                     long_side: int = PROFILE_LONG_SIDE,
-                     source: tuple[str, str] = ("<array0>", "<array1>")) -> PairImages:
+def pair_from_arrays(
+    image0: np.ndarray,
+    image1: np.ndarray,
+    K0: np.ndarray,
+    K1: np.ndarray,
+    long_side: int = PROFILE_LONG_SIDE,
+    source: tuple[str, str] = ("<array0>", "<array1>"),
+) -> PairImages:
     """Build :class:`PairImages` from in-memory arrays (tests, callers that already decoded)."""
-    return PairImages(make_view(image0, K0, long_side, "image0"),
-                      make_view(image1, K1, long_side, "image1"), (*source, long_side))
+    return PairImages(
+        make_view(image0, K0, long_side, "image0"),
+        make_view(image1, K1, long_side, "image1"),
+        (*source, long_side),
+    )
 
 
-def load_pair(image0: str | Path, image1: str | Path, K0: np.ndarray, K1: np.ndarray,
-              long_side: int = PROFILE_LONG_SIDE) -> PairImages:
+def load_pair(
+    image0: str | Path,
+    image1: str | Path,
+    K0: np.ndarray,
+    K1: np.ndarray,
+    long_side: int = PROFILE_LONG_SIDE,
+) -> PairImages:
     """Decode two image files (raises :class:`tools.core.images.ImageLoadError`)."""
-    return pair_from_arrays(load_rgb(image0), load_rgb(image1), K0, K1, long_side,
-                            (str(image0), str(image1)))
+    return pair_from_arrays(
+        load_rgb(image0), load_rgb(image1), K0, K1, long_side, (str(image0), str(image1))
+    )

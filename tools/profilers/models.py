@@ -1,4 +1,4 @@
-"""``profile_models``: the pluggable slot for real pretrained scene models (CLIP, DINOv2, SegFormer).
+"""``profile_models``: the pluggable slot for real pretrained scene models (CLIP, DINOv2, ...).
 
 The paper's profile used CLIP (scene type), DINOv2 (appearance change) and SegFormer (semantic
 ratios). Their weights cannot be had offline here, so the schema reserves ``model_*`` features
@@ -55,7 +55,7 @@ class SceneModel(ABC):
     def availability(self) -> tuple[bool, str]:
         """(available, reason) without loading anything, e.g. whether the checkpoint exists."""
 
-    def setup(self) -> None:
+    def setup(self) -> None:  # noqa: B027  (an optional hook: most test doubles load nothing)
         """Load the model (idempotent). Raise to report it unavailable."""
 
     @abstractmethod
@@ -67,8 +67,10 @@ def check_model(model: SceneModel) -> None:
     """Reject a model that claims features outside the slot, naming them."""
     unknown = sorted(set(model.provides) - set(MODEL_FEATURES))
     if unknown:
-        raise ValueError(f"scene model '{model.name}' provides unknown features {unknown} "
-                         f"(known: {', '.join(MODEL_FEATURES)})")
+        raise ValueError(
+            f"scene model '{model.name}' provides unknown features {unknown} "
+            f"(known: {', '.join(MODEL_FEATURES)})"
+        )
 
 
 def discover_scene_models() -> list[SceneModel]:
@@ -80,8 +82,9 @@ def discover_scene_models() -> list[SceneModel]:
             check_model(model)
             models.append(model)
         except Exception as e:  # a third-party plugin may fail in any way; keep the others
-            logger.warning("skipping scene model plugin %s: %s: %s", entry.name,
-                           type(e).__name__, e)
+            logger.warning(
+                "skipping scene model plugin %s: %s: %s", entry.name, type(e).__name__, e
+            )
     return models
 
 
@@ -92,9 +95,11 @@ class ModelsProfiler(ProfilerTool):
     output_model = ModelsOutput
 
     def __init__(self, models: Sequence[SceneModel] | None = None) -> None:
-        super().__init__("Features of user-supplied pretrained scene models (CLIP indoor "
-                         "probability, SegFormer semantic ratios, DINOv2 embedding distance); "
-                         "NaN when no model is installed.")
+        super().__init__(
+            "Features of user-supplied pretrained scene models (CLIP indoor "
+            "probability, SegFormer semantic ratios, DINOv2 embedding distance); "
+            "NaN when no model is installed."
+        )
         self.models = list(discover_scene_models() if models is None else models)
         for model in self.models:
             check_model(model)
@@ -121,11 +126,19 @@ class ModelsProfiler(ProfilerTool):
         assert self._ready is not None
         if not self._ready:
             reason = "; ".join(self._skipped) or "no scene model installed"
-            return ProfileResult({}, "unavailable",
-                                 f"{reason} (see tools/profilers/models.py): model_* are NaN")
+            return ProfileResult(
+                {}, "unavailable", f"{reason} (see tools/profilers/models.py): model_* are NaN"
+            )
         values: dict[str, float] = {}
+        problems = list(self._skipped)
         for model in self._ready:
-            produced = model.features(images)
-            values.update({name: value for name, value in produced.items()
-                           if name in model.provides})
-        return ProfileResult(values, "ok", "; ".join(self._skipped))
+            # One user model failing on a pair must not cost the other models' features.
+            try:
+                produced = model.features(images)
+            except Exception as e:
+                problems.append(f"{model.name}: {type(e).__name__}: {e}")
+                continue
+            values.update(
+                {name: value for name, value in produced.items() if name in model.provides}
+            )
+        return ProfileResult(values, "ok", "; ".join(problems))

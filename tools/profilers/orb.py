@@ -27,8 +27,9 @@ class OrbConfig(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    # Keypoints ORB keeps per image; 2000 at 640 px takes ~15 ms an image.
-    num_features: int = Field(2000, ge=10)
+    # Keypoints ORB keeps per image: cross-check matching is O(N²), 1000 keypoints take ~10 ms
+    # to match and 2000 ~40 ms, for similar statistics.
+    num_features: int = Field(1000, ge=10)
     # Pyramid levels and factor (OpenCV defaults): they define the keypoint sizes that the
     # scale-ratio feature reads.
     num_levels: int = Field(8, ge=1)
@@ -46,14 +47,19 @@ class OrbProfiler(ProfilerTool):
     output_model = OrbOutput
 
     def __init__(self, config: OrbConfig | None = None) -> None:
-        super().__init__("ORB cross-check match count, H/F/E RANSAC inlier ratios, H/F ratio, "
-                         "planarity, recovered rotation, parallax and scale change.")
+        super().__init__(
+            "ORB cross-check match count, H/F/E RANSAC inlier ratios, H/F ratio, "
+            "planarity, recovered rotation, parallax and scale change."
+        )
         self.config = config or OrbConfig()
 
     def compute(self, images: PairImages, ctx: ToolContext) -> ProfileResult:
         config = self.config
-        orb = cv2.ORB_create(nfeatures=config.num_features, scaleFactor=config.scale_factor,
-                             nlevels=config.num_levels)
+        orb = cv2.ORB.create(
+            nfeatures=config.num_features,
+            scaleFactor=config.scale_factor,
+            nlevels=config.num_levels,
+        )
         keypoints, descriptors = [], []
         for view in images.views:
             found, described = orb.detectAndCompute(view.gray, None)
@@ -74,7 +80,8 @@ class OrbProfiler(ProfilerTool):
         stats = two_view_stats(points0, points1, view0.K, view1.K, view0.size, config.geometry)
         inliers = stats.inliers
         ctx.cache[cache.ORB_CORRESPONDENCES] = Correspondences.from_arrays(
-            view0.to_original(points0), view1.to_original(points1), scores, inliers)
+            view0.to_original(points0), view1.to_original(points1), scores, inliers
+        )
         if stats.R is not None:
             ctx.cache.setdefault(cache.ROTATIONS, {})["orb"] = stats.R
 
@@ -83,14 +90,20 @@ class OrbProfiler(ProfilerTool):
             orb_keypoints_min=float(num_keypoints),
             orb_matches=float(len(matches)),
             orb_match_ratio=len(matches) / num_keypoints if num_keypoints else float("nan"),
-            orb_overlap_min=min(grid_occupancy(points0[inliers], view0.size, config.grid_cells),
-                                grid_occupancy(points1[inliers], view1.size, config.grid_cells)),
+            orb_overlap_min=min(
+                grid_occupancy(points0[inliers], view0.size, config.grid_cells),
+                grid_occupancy(points1[inliers], view1.size, config.grid_cells),
+            ),
         )
         if inliers.sum() >= 8:
             values["orb_keypoint_scale_ratio"] = abs(
-                float(np.log2(np.median(sizes1[inliers] / sizes0[inliers]))))
+                float(np.log2(np.median(sizes1[inliers] / sizes0[inliers])))
+            )
         if len(matches) < config.geometry.min_matches:
-            return ProfileResult(values, "degenerate",
-                                 f"{len(matches)} ORB matches, fewer than "
-                                 f"{config.geometry.min_matches}: geometry features are NaN")
+            return ProfileResult(
+                values,
+                "degenerate",
+                f"{len(matches)} ORB matches, fewer than "
+                f"{config.geometry.min_matches}: geometry features are NaN",
+            )
         return ProfileResult(values)

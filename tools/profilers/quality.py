@@ -36,8 +36,9 @@ class QualityConfig(BaseModel):
     grid_cells: int = Field(8, ge=2)
 
 
-def image_quality(gray: np.ndarray, config: QualityConfig, fast: cv2.FastFeatureDetector
-                  ) -> dict[str, float]:
+def image_quality(
+    gray: np.ndarray, config: QualityConfig, fast: cv2.FastFeatureDetector
+) -> dict[str, float]:
     """Per-image statistics of a (H, W) uint8 gray image, keyed by the schema's base names."""
     laplacian_var = float(cv2.Laplacian(gray, cv2.CV_32F).var())
     mean, std = cv2.meanStdDev(gray)
@@ -52,8 +53,9 @@ def image_quality(gray: np.ndarray, config: QualityConfig, fast: cv2.FastFeature
         "contrast": std_level / mean_level if mean_level > 0 else 0.0,
         "entropy": float(-(probabilities * np.log2(probabilities)).sum()),
         "fast_count": float(len(points)),
-        "fast_uniformity": grid_uniformity(points, (gray.shape[1], gray.shape[0]),
-                                           config.grid_cells),
+        "fast_uniformity": grid_uniformity(
+            points, (gray.shape[1], gray.shape[0]), config.grid_cells
+        ),
     }
 
 
@@ -64,12 +66,15 @@ class QualityProfiler(ProfilerTool):
     output_model = QualityOutput
 
     def __init__(self, config: QualityConfig | None = None) -> None:
-        super().__init__("Per-image blur (Laplacian variance), brightness, contrast, entropy, "
-                         "FAST corner count and spread, and their cross-view differences.")
+        super().__init__(
+            "Per-image blur (Laplacian variance), brightness, contrast, entropy, "
+            "FAST corner count and spread, and their cross-view differences."
+        )
         self.config = config or QualityConfig()
 
     def compute(self, images: PairImages, ctx: ToolContext) -> ProfileResult:
-        fast = cv2.FastFeatureDetector_create(threshold=self.config.fast_threshold,
-                                              nonmaxSuppression=True)
+        fast = cv2.FastFeatureDetector.create(
+            threshold=self.config.fast_threshold, nonmaxSuppression=True
+        )
         first, second = (image_quality(view.gray, self.config, fast) for view in images.views)
         return ProfileResult(combine_views(first, second, {"fast_count": "abslogratio"}))

@@ -1,7 +1,7 @@
 """``profile_scene``: scene-type and coarse semantic substitutes from colour, gradient, position.
 
 No CLIP or SegFormer weights can be had offline here, so these are hand-made cues that run in a
-few milliseconds at 160-320 px: sky (smooth bright or blue regions connected to the top border),
+few milliseconds at 160-320 px: sky (smooth bright or blue regions hanging from the top border),
 vegetation (textured excess-green pixels), texture-less area (low local contrast) and an
 uncalibrated outdoor score combining them. They are coarse on purpose: the ranker learns how
 much to trust them, and a real model plugs into ``profile_models`` instead.
@@ -43,8 +43,13 @@ class SceneConfig(BaseModel):
     sky_blue_hue: tuple[int, int] = (90, 135)
     sky_blue_min_saturation: int = 40
     sky_blue_min_value: int = 100
-    sky_gray_min_value: int = 170
+    sky_gray_min_value: int = 120
+    # ... and, for the overcast case, at least this percentile of the image's own values: a
+    # gray sky is the brightest part of its image, which a gray wall seldom is.
+    sky_gray_min_percentile: float = Field(70.0, ge=0, le=100)
     sky_gray_max_saturation: int = 40
+    # A sky region may cover at most this fraction of the bottom row (see sky_like_components).
+    sky_max_bottom_cover: float = Field(0.5, ge=0, le=1)
     # Vegetation: excess green 2g - r - b on chromaticities, green hue, some saturation and
     # texture (a green wall is smooth, foliage is not).
     vegetation_min_excess_green: float = 0.06
@@ -68,13 +73,21 @@ def local_std(gray: np.ndarray, window: int) -> np.ndarray:
     return np.sqrt(variance)
 
 
-def touching_top(mask: np.ndarray) -> np.ndarray:
-    """The connected components of a boolean mask that reach the top row."""
+def sky_like_components(mask: np.ndarray, max_bottom_cover: float) -> np.ndarray:
+    """The connected components of a boolean mask that reach the top row and cover at most
+    ``max_bottom_cover`` of the bottom row.
+
+    Sky hangs from the top of a photo and ends at a horizon (or around a tall subject, which
+    lets it reach the bottom in places); a bright region across most of the bottom is a wall, a
+    studio backdrop or an empty frame instead.
+    """
     if not mask[0].any():
         return np.zeros_like(mask)
     _, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=4)
     top_labels = np.unique(labels[0][mask[0]])
-    result: np.ndarray = np.isin(labels, top_labels) & mask
+    bottom_cover = np.bincount(labels[-1][mask[-1]], minlength=labels.max() + 1) / mask.shape[1]
+    sky_labels = [label for label in top_labels if bottom_cover[label] <= max_bottom_cover]
+    result: np.ndarray = np.isin(labels, sky_labels) & mask
     return result
 
 
@@ -85,20 +98,31 @@ def scene_cues(view: ProfileView, config: SceneConfig) -> dict[str, float]:
     hue, saturation, value = (hsv[..., i].astype(np.int32) for i in range(3))
     smoothness = local_std(view.thumbnail(config.color_long_side, gray=True), 5)
 
-    blue = ((hue >= config.sky_blue_hue[0]) & (hue <= config.sky_blue_hue[1])
-            & (saturation >= config.sky_blue_min_saturation)
-            & (value >= config.sky_blue_min_value))
-    overcast = (value >= config.sky_gray_min_value) & (saturation <= config.sky_gray_max_saturation)
-    sky = touching_top((blue | overcast) & (smoothness < config.sky_max_std))
+    blue = (
+        (hue >= config.sky_blue_hue[0])
+        & (hue <= config.sky_blue_hue[1])
+        & (saturation >= config.sky_blue_min_saturation)
+        & (value >= config.sky_blue_min_value)
+    )
+    bright = max(
+        config.sky_gray_min_value, float(np.percentile(value, config.sky_gray_min_percentile))
+    )
+    overcast = (value >= bright) & (saturation <= config.sky_gray_max_saturation)
+    sky = sky_like_components(
+        (blue | overcast) & (smoothness < config.sky_max_std), config.sky_max_bottom_cover
+    )
 
     channels = rgb.astype(np.float32)
     chroma = channels / np.maximum(channels.sum(axis=2, keepdims=True), 1.0)
     excess_green = 2 * chroma[..., 1] - chroma[..., 0] - chroma[..., 2]
-    vegetation = ((excess_green >= config.vegetation_min_excess_green)
-                  & (hue >= config.vegetation_hue[0]) & (hue <= config.vegetation_hue[1])
-                  & (saturation >= config.vegetation_min_saturation)
-                  & (value >= config.vegetation_min_value)
-                  & (smoothness >= config.vegetation_min_std))
+    vegetation = (
+        (excess_green >= config.vegetation_min_excess_green)
+        & (hue >= config.vegetation_hue[0])
+        & (hue <= config.vegetation_hue[1])
+        & (saturation >= config.vegetation_min_saturation)
+        & (value >= config.vegetation_min_value)
+        & (smoothness >= config.vegetation_min_std)
+    )
 
     gray = view.thumbnail(config.texture_long_side, gray=True)
     textureless = local_std(gray, config.texture_window) < config.textureless_std
@@ -108,9 +132,12 @@ def scene_cues(view: ProfileView, config: SceneConfig) -> dict[str, float]:
     third = value.shape[0] // 3
     top_light = max(0.0, float(value[:third].mean() - value[-third:].mean()) / 255.0)
     sky_ratio, vegetation_ratio = float(sky.mean()), float(vegetation.mean())
-    z = (config.outdoor_bias + config.outdoor_sky_weight * sky_ratio
-         + config.outdoor_vegetation_weight * vegetation_ratio
-         + config.outdoor_top_light_weight * top_light)
+    z = (
+        config.outdoor_bias
+        + config.outdoor_sky_weight * sky_ratio
+        + config.outdoor_vegetation_weight * vegetation_ratio
+        + config.outdoor_top_light_weight * top_light
+    )
     return {
         "scene_sky_ratio": sky_ratio,
         "scene_vegetation_ratio": vegetation_ratio,
@@ -126,8 +153,10 @@ class SceneProfiler(ProfilerTool):
     output_model = SceneOutput
 
     def __init__(self, config: SceneConfig | None = None) -> None:
-        super().__init__("Scene substitutes from colour, gradient and position cues: sky, "
-                         "vegetation and texture-less ratios and an outdoor score per image.")
+        super().__init__(
+            "Scene substitutes from colour, gradient and position cues: sky, "
+            "vegetation and texture-less ratios and an outdoor score per image."
+        )
         self.config = config or SceneConfig()
 
     def compute(self, images: PairImages, ctx: ToolContext) -> ProfileResult:

@@ -57,6 +57,37 @@ class XFeatFeatures:
         return 1.0 - float(a @ b) / norms if norms > 0 else NAN
 
 
+def mutual_nearest_neighbours(
+    descriptors0: np.ndarray, descriptors1: np.ndarray, min_similarity: float = -1.0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mutual nearest neighbours of unit descriptors by cosine similarity.
+
+    Same result as :func:`tools.estimators.models.mutual_nearest_neighbours`, about twice as
+    fast on a CPU: the reverse argmax runs along the rows of a transposed copy, because an
+    argmax down the columns is a strided reduction (kornia notes the same in ``_batch_match``).
+
+    Args:
+        descriptors0: (N0, D) unit descriptors of image 0.
+        descriptors1: (N1, D) unit descriptors of image 1.
+        min_similarity: a match must exceed this cosine similarity (-1 keeps all mutual pairs).
+
+    Returns:
+        (idx0, idx1, similarity): (M,) indices into each set and (M,) float64 similarities.
+    """
+    import torch
+
+    if len(descriptors0) == 0 or len(descriptors1) == 0:
+        empty = np.zeros(0, dtype=np.int64)
+        return empty, empty, np.zeros(0)
+    with torch.inference_mode():
+        similarity = torch.from_numpy(descriptors0) @ torch.from_numpy(descriptors1).T
+        best_values, best01 = similarity.max(dim=1)
+        best10 = similarity.T.contiguous().max(dim=1).indices
+        idx0 = torch.arange(len(descriptors0))
+        keep = (best10[best01] == idx0) & (best_values > min_similarity)
+        return (idx0[keep].numpy(), best01[keep].numpy(), best_values[keep].double().numpy())
+
+
 class XFeatProfileConfig(BaseModel):
     """Settings of :class:`XFeatProfiler`. Extraction settings that are not here come from the
     ``xfeat`` estimator's config, so the two produce the same matches."""
@@ -65,8 +96,14 @@ class XFeatProfileConfig(BaseModel):
 
     # Checkpoint path or folder; None resolves the packaged weights like the estimator does.
     weights: str | None = None
-    # Keypoints per image; None: the xfeat estimator's ``max_keypoints``.
+    # Keypoints extracted per image; None: the xfeat estimator's ``max_keypoints`` (4096), so the
+    # cached ``profile/xfeat_features`` are what that estimator extracts from an image whose long
+    # side is at least 640 px (it does not upscale smaller ones; the profile does).
     max_keypoints: int | None = Field(None, ge=8)
+    # The strongest keypoints of each image that the profile matches: mutual nearest neighbours
+    # cost O(N²) (4096: ~120 ms a pair on one core, 2048: ~30 ms), and the profile needs match
+    # statistics, not the most matches.
+    match_keypoints: int = Field(2048, ge=8)
     # Matches at or above this cosine similarity count as confident (confidence statistics and,
     # with the RANSAC inlier mask, the visual-overlap grid).
     high_confidence: float = Field(0.9, ge=-1, le=1)
@@ -82,8 +119,10 @@ class XFeatProfiler(ProfilerTool):
     output_model = XFeatOutput
 
     def __init__(self, config: XFeatProfileConfig | None = None) -> None:
-        super().__init__("XFeat (learned) mutual-nearest-neighbour matches: count, confidence "
-                         "statistics, visual overlap on an 8x8 grid, and H/F/E RANSAC geometry.")
+        super().__init__(
+            "XFeat (learned) mutual-nearest-neighbour matches: count, confidence "
+            "statistics, visual overlap on an 8x8 grid, and H/F/E RANSAC geometry."
+        )
         self.config = config or XFeatProfileConfig()
         self._model: Any = None
         self._unavailable: str | None = None
@@ -119,11 +158,16 @@ class XFeatProfiler(ProfilerTool):
         extracted = []
         with torch.inference_mode():
             for view in images.views:
-                found = xfeat_features(self._model, WorkingImage(view.rgb, view.K, view.scale),
-                                       top_k)
-                extracted.append((found["keypoints"].double().numpy(),
-                                  found["scores"].float().numpy(),
-                                  found["descriptors"].float().numpy()))
+                found = xfeat_features(
+                    self._model, WorkingImage(view.rgb, view.K, view.scale), top_k
+                )
+                extracted.append(
+                    (
+                        found["keypoints"].double().numpy(),
+                        found["scores"].float().numpy(),
+                        found["descriptors"].float().numpy(),
+                    )
+                )
         (k0, s0, d0), (k1, s1, d1) = extracted
         return XFeatFeatures((k0, k1), (s0, s1), (d0, d1), images.source)
 
@@ -131,26 +175,26 @@ class XFeatProfiler(ProfilerTool):
         self.setup()
         if self._model is None:
             return ProfileResult({}, "unavailable", f"XFeat weights: {self._unavailable}")
-        import torch
-
-        from tools.estimators.models import mutual_nearest_neighbours
         from tools.estimators.xfeat import XFeatConfig
 
         config = self.config
         features = self._features(images)
         ctx.cache[cache.XFEAT_FEATURES] = features
-        with torch.inference_mode():
-            idx0, idx1, similarity = mutual_nearest_neighbours(
-                torch.from_numpy(features.descriptors[0]), torch.from_numpy(features.descriptors[1]),
-                XFeatConfig().min_similarity)
-        points0 = features.keypoints[0][idx0.numpy()]
-        points1 = features.keypoints[1][idx1.numpy()]
-        confidence = similarity.double().numpy()
+        # Keypoints come sorted by score, so a prefix is the strongest ones.
+        top = config.match_keypoints
+        idx0, idx1, confidence = mutual_nearest_neighbours(
+            features.descriptors[0][:top],
+            features.descriptors[1][:top],
+            XFeatConfig().min_similarity,
+        )
+        points0 = features.keypoints[0][idx0]
+        points1 = features.keypoints[1][idx1]
 
         view0, view1 = images.views
         stats = two_view_stats(points0, points1, view0.K, view1.K, view0.size, config.geometry)
         ctx.cache[cache.XFEAT_CORRESPONDENCES] = Correspondences.from_arrays(
-            view0.to_original(points0), view1.to_original(points1), confidence, stats.inliers)
+            view0.to_original(points0), view1.to_original(points1), confidence, stats.inliers
+        )
         if stats.R is not None:
             ctx.cache.setdefault(cache.ROTATIONS, {})["xfeat"] = stats.R
 
@@ -167,13 +211,17 @@ class XFeatProfiler(ProfilerTool):
             xfeat_conf_mean=float(confidence.mean()) if has_matches else NAN,
             xfeat_conf_std=float(confidence.std()) if has_matches else NAN,
             xfeat_conf_high_frac=float((confidence >= config.high_confidence).mean())
-            if has_matches else NAN,
+            if has_matches
+            else NAN,
             xfeat_overlap_0=overlap0,
             xfeat_overlap_1=overlap1,
             xfeat_overlap_min=min(overlap0, overlap1),
         )
         if len(confidence) < config.geometry.min_matches:
-            return ProfileResult(values, "degenerate",
-                                 f"{len(confidence)} XFeat matches, fewer than "
-                                 f"{config.geometry.min_matches}: geometry features are NaN")
+            return ProfileResult(
+                values,
+                "degenerate",
+                f"{len(confidence)} XFeat matches, fewer than "
+                f"{config.geometry.min_matches}: geometry features are NaN",
+            )
         return ProfileResult(values)
