@@ -49,8 +49,9 @@ class ExecutedCandidate:
 
     def for_policy(self) -> VerifiedCandidate:
         v = self.verification or {}
-        return VerifiedCandidate(estimator=self.estimator, ok=self.ok,
-                                 e_R_hat=v.get("e_R_hat"), e_t_hat=v.get("e_t_hat"))
+        return VerifiedCandidate(
+            estimator=self.estimator, ok=self.ok, e_R_hat=v.get("e_R_hat"), e_t_hat=v.get("e_t_hat")
+        )
 
 
 @dataclass
@@ -133,29 +134,39 @@ class PoseAgentPlanner:
         step = next_step(messages)
         state = self._state(messages)
         if self.profile_tool and state.profile is None and state.profile_error is None:
-            return PlannerReply(tool_calls=make_tool_calls(step, [(self.profile_tool,
-                                                                   self.pair_input)]))
+            return PlannerReply(
+                tool_calls=make_tool_calls(step, [(self.profile_tool, self.pair_input)])
+            )
         if state.route is None:
             return self._rank(step, state)
         latest = state.executed[-1]
-        if self.verify_tool and latest.ok and latest.verification is None and \
-                latest.verification_error is None:
+        if (
+            self.verify_tool
+            and latest.ok
+            and latest.verification is None
+            and latest.verification_error is None
+        ):
             return PlannerReply(tool_calls=[self._verify_call(step, latest)])
         return self._decide(step, state)
 
     def _rank(self, step: int, state: AgentState) -> PlannerReply:
         features = dict((state.profile or {}).get("features", {}))
-        context = RouteContext(pair_id=self.pair_id,
-                               features=features, candidates=self.candidates)
+        context = RouteContext(pair_id=self.pair_id, features=features, candidates=self.candidates)
         route = self.route_planner.plan(context)
         if not route.route:
-            raise PlannerOutputError("the route planner returned an empty route",
-                                     planner=self.route_planner.name)
+            raise PlannerOutputError(
+                "the route planner returned an empty route", planner=self.route_planner.name
+            )
         decision = Decision(
-            source="planner", name="rank",
-            payload={"planner": self.route_planner.name, "scores": route.scores,
-                     "route": route.route, "dropped": route.dropped,
-                     "profile_error": state.profile_error},
+            source="planner",
+            name="rank",
+            payload={
+                "planner": self.route_planner.name,
+                "scores": route.scores,
+                "route": route.route,
+                "dropped": route.dropped,
+                "profile_error": state.profile_error,
+            },
             reason=route.reason,
         )
         return PlannerReply(
@@ -181,32 +192,49 @@ class PoseAgentPlanner:
         else:
             decision = self._first_working(state, remaining)
         record = Decision(
-            source="policy", name=decision.kind,
+            source="policy",
+            name=decision.kind,
             payload={
                 "step": decision.step,
                 "chosen": decision.chosen,
                 "candidates": [c.model_dump() for c in (e.for_policy() for e in state.executed)],
-                "tau_R": self.policy.tau_R, "tau_t": self.policy.tau_t, "K": self.policy.K,
-                "remaining": remaining, "verifier": self.verify_tool,
+                "tau_R": self.policy.tau_R,
+                "tau_t": self.policy.tau_t,
+                "K": self.policy.K,
+                "remaining": remaining,
+                "verifier": self.verify_tool,
             },
             reason=decision.reason,
         )
         if decision.kind == "continue":
             next_estimator = state.route[len(state.executed)]
-            return PlannerReply(tool_calls=[self._estimate_call(step, next_estimator)],
-                                decisions=[record])
+            return PlannerReply(
+                tool_calls=[self._estimate_call(step, next_estimator)], decisions=[record]
+            )
         return PlannerReply(final=self._final(state, decision), decisions=[record])
 
     def _first_working(self, state: AgentState, remaining: int) -> PolicyDecision:
         step = len(state.executed)
         if state.executed[-1].ok:
-            return PolicyDecision(kind="accept", step=step, chosen=step - 1,
-                                  reason="no verifier: first working candidate")
+            return PolicyDecision(
+                kind="accept",
+                step=step,
+                chosen=step - 1,
+                reason="no verifier: first working candidate",
+            )
         if step < self.policy.K and remaining > 0:
-            return PolicyDecision(kind="continue", step=step, chosen=None,
-                                  reason=f"{state.executed[-1].estimator} failed; next estimator")
-        return PolicyDecision(kind="fallback", step=step, chosen=0,
-                              reason="no verifier and no working candidate; returning rank-1")
+            return PolicyDecision(
+                kind="continue",
+                step=step,
+                chosen=None,
+                reason=f"{state.executed[-1].estimator} failed; next estimator",
+            )
+        return PolicyDecision(
+            kind="fallback",
+            step=step,
+            chosen=0,
+            reason="no verifier and no working candidate; returning rank-1",
+        )
 
     def _final(self, state: AgentState, decision: PolicyDecision) -> dict[str, Any]:
         assert decision.chosen is not None
@@ -220,10 +248,13 @@ class PoseAgentPlanner:
             "reason": decision.reason,
             "route": state.route,
             "executed": [
-                {"estimator": e.estimator, "status": (e.candidate or {}).get("status", "error"),
-                 "message": e.error or (e.candidate or {}).get("message", ""),
-                 "e_R_hat": (e.verification or {}).get("e_R_hat"),
-                 "e_t_hat": (e.verification or {}).get("e_t_hat")}
+                {
+                    "estimator": e.estimator,
+                    "status": (e.candidate or {}).get("status", "error"),
+                    "message": e.error or (e.candidate or {}).get("message", ""),
+                    "e_R_hat": (e.verification or {}).get("e_R_hat"),
+                    "e_t_hat": (e.verification or {}).get("e_t_hat"),
+                }
                 for e in state.executed
             ],
         }

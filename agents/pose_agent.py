@@ -27,8 +27,16 @@ from tools.core.pose import RelativePose
 from tools.estimators.registry import create_estimator
 from tools.estimators.tool import EstimateTool
 
-TRACE_PACKAGES = ("poseagent", "torch", "kornia", "opencv-contrib-python-headless", "poselib",
-                  "xgboost-cpu", "pydantic", "numpy")
+TRACE_PACKAGES = (
+    "poseagent",
+    "torch",
+    "kornia",
+    "opencv-contrib-python-headless",
+    "poselib",
+    "xgboost-cpu",
+    "pydantic",
+    "numpy",
+)
 
 
 class ExecutedSummary(BaseModel):
@@ -107,10 +115,16 @@ class PoseAgent:
         self.limits = LoopLimits(max_steps=4 + 2 * self.policy.K, total_time_s=total_time_s)
 
     def planner_for(self, pair: ImagePair) -> PoseAgentPlanner:
-        pair_input = {"image0": str(pair.image0), "image1": str(pair.image1),
-                      "K0": pair.K0, "K1": pair.K1}
+        pair_input = {
+            "image0": str(pair.image0),
+            "image1": str(pair.image1),
+            "K0": pair.K0,
+            "K1": pair.K1,
+        }
         return PoseAgentPlanner(
-            pair_input, self.estimators, self.route_planner,
+            pair_input,
+            self.estimators,
+            self.route_planner,
             pair_id=pair.pair_id,
             profile_tool=self.profile_tool.name if self.profile_tool else None,
             verify_tool=self.verify_tool.name if self.verify_tool else None,
@@ -120,31 +134,55 @@ class PoseAgent:
     def run(self, pair: ImagePair, trace_path: str | Path | None = None) -> AgentResult:
         planner = self.planner_for(pair)
         loop = AgentLoop(
-            planner, self.executor, self.limits, trace_path=trace_path,
+            planner,
+            self.executor,
+            self.limits,
+            trace_path=trace_path,
             versions=TRACE_PACKAGES,
             config={"pair_id": pair.pair_id, "unavailable_estimators": self.unavailable},
         )
         message = Message.user(f"Estimate cam1_from_cam0 for pair {pair.pair_id}.")
         result = loop.run([message], seed=self.seed)
-        return self._result(pair, result.status, result.final, result.latency,
-                            str(trace_path) if trace_path else None)
+        return self._result(
+            pair,
+            result.status,
+            result.final,
+            result.latency,
+            str(trace_path) if trace_path else None,
+        )
 
     @staticmethod
-    def _result(pair: ImagePair, status: str, final: dict[str, Any] | None,
-                latency: dict[str, float], trace_path: str | None) -> AgentResult:
+    def _result(
+        pair: ImagePair,
+        status: str,
+        final: dict[str, Any] | None,
+        latency: dict[str, float],
+        trace_path: str | None,
+    ) -> AgentResult:
         if final is None:
-            return AgentResult(pair_id=pair.pair_id, status="failed",
-                               reason=f"the loop ended with status '{status}' before an answer",
-                               latency_s=latency, trace_path=trace_path)
+            return AgentResult(
+                pair_id=pair.pair_id,
+                status="failed",
+                reason=f"the loop ended with status '{status}' before an answer",
+                latency_s=latency,
+                trace_path=trace_path,
+            )
         pose_dict = final.get("cam1_from_cam0")
         pose = RelativePose.model_validate(pose_dict) if pose_dict else None
         errors: tuple[float | None, float | None] = (None, None)
         if pair.cam1_from_cam0 is not None:
             errors = pose_errors(pose, pair.cam1_from_cam0)
         return AgentResult(
-            pair_id=pair.pair_id, status=final["status"], reason=final["reason"],
-            cam1_from_cam0=pose, estimator=final["estimator"], route=final["route"],
+            pair_id=pair.pair_id,
+            status=final["status"],
+            reason=final["reason"],
+            cam1_from_cam0=pose,
+            estimator=final["estimator"],
+            route=final["route"],
             executed=[ExecutedSummary.model_validate(e) for e in final["executed"]],
-            decision=final["decision"], latency_s=latency, trace_path=trace_path,
-            e_R=errors[0], e_t=errors[1],
+            decision=final["decision"],
+            latency_s=latency,
+            trace_path=trace_path,
+            e_R=errors[0],
+            e_t=errors[1],
         )

@@ -99,24 +99,42 @@ def decide(
     e_R, e_t = latest.predicted
     thresholds = f"tau_R={config.tau_R}, tau_t={config.tau_t}"
     if step == 1 and _passes(latest, config):
-        return PolicyDecision(kind="accept", step=step, chosen=0,
-                              reason=f"rank-1 {latest.estimator} passes ({e_R:.3g}, {e_t:.3g}) "
-                                     f"< ({thresholds})")
+        return PolicyDecision(
+            kind="accept",
+            step=step,
+            chosen=0,
+            reason=f"rank-1 {latest.estimator} passes ({e_R:.3g}, {e_t:.3g}) < ({thresholds})",
+        )
     if step > 1 and _passes(latest, config) and _improves_on(latest, rank1):
-        return PolicyDecision(kind="accept", step=step, chosen=step - 1,
-                              reason=f"{latest.estimator} passes ({thresholds}) and improves on "
-                                     f"rank-1 in both errors")
+        return PolicyDecision(
+            kind="accept",
+            step=step,
+            chosen=step - 1,
+            reason=f"{latest.estimator} passes ({thresholds}) and improves on "
+            f"rank-1 in both errors",
+        )
     if step < config.K and remaining > 0:
         why = "failed" if not latest.ok else f"predicted ({e_R:.3g}, {e_t:.3g}) not accepted"
-        return PolicyDecision(kind="continue", step=step, chosen=None,
-                              reason=f"{latest.estimator} {why}; running the next estimator")
+        return PolicyDecision(
+            kind="continue",
+            step=step,
+            chosen=None,
+            reason=f"{latest.estimator} {why}; running the next estimator",
+        )
     improving = [i for i, c in enumerate(candidates[1:], start=1) if _improves_on(c, rank1)]
     spent = "budget K spent" if step >= config.K else "route exhausted"
     if improving:
         best = min(improving, key=lambda i: (candidates[i].predicted_max, i))
-        return PolicyDecision(kind="fallback", step=step, chosen=best,
-                              reason=f"{spent}; {candidates[best].estimator} has the smallest "
-                                     "predicted max error among candidates improving on rank-1")
-    return PolicyDecision(kind="fallback", step=step, chosen=0,
-                          reason=f"{spent}; no candidate improves on rank-1 in both errors, "
-                                 "returning rank-1")
+        return PolicyDecision(
+            kind="fallback",
+            step=step,
+            chosen=best,
+            reason=f"{spent}; {candidates[best].estimator} has the smallest "
+            "predicted max error among candidates improving on rank-1",
+        )
+    return PolicyDecision(
+        kind="fallback",
+        step=step,
+        chosen=0,
+        reason=f"{spent}; no candidate improves on rank-1 in both errors, returning rank-1",
+    )

@@ -32,8 +32,10 @@ def win_rate_order(errors: Iterable[tuple[str, str, str, float]]) -> list[str]:
         estimators.update(pair_errors)
         for name in winners:
             wins[dataset][name] += 1.0 / len(winners)
-    rate = {name: sum(wins[d][name] / pairs_per_set[d] for d in pairs_per_set) / len(pairs_per_set)
-            for name in estimators}
+    rate = {
+        name: sum(wins[d][name] / pairs_per_set[d] for d in pairs_per_set) / len(pairs_per_set)
+        for name in estimators
+    }
     return sorted(rate, key=lambda name: (-rate[name], name))
 
 

@@ -47,11 +47,17 @@ class RoutePlanner(Protocol):
 
 
 def route_from_scores(
-    scores: Mapping[str, float], candidates: Sequence[str], reason: str,
+    scores: Mapping[str, float],
+    candidates: Sequence[str],
+    reason: str,
     dropped: Mapping[str, str] | None = None,
 ) -> Route:
     """Sort candidates by descending score; ties keep candidate (registry) order."""
     order = {name: index for index, name in enumerate(candidates)}
     route = sorted(scores, key=lambda name: (-scores[name], order.get(name, len(order))))
-    return Route(route=route, scores={k: float(v) for k, v in scores.items()},
-                 dropped=dict(dropped or {}), reason=reason)
+    return Route(
+        route=route,
+        scores={k: float(v) for k, v in scores.items()},
+        dropped=dict(dropped or {}),
+        reason=reason,
+    )

@@ -17,7 +17,7 @@ class NetworkBlockedError(RuntimeError):
 
 @pytest.fixture(autouse=True)
 def _block_network(monkeypatch: pytest.MonkeyPatch) -> Iterator[None]:
-    """Any outbound connection fails loudly; AF_UNIX sockets (used by multiprocessing) still work."""
+    """Any outbound connection fails loudly; AF_UNIX sockets (multiprocessing) still work."""
     real_connect = socket.socket.connect
 
     def guarded_connect(self: socket.socket, address: object) -> None:

@@ -1,4 +1,4 @@
-"""Trace files and the JSON Schema of their events (``python -m agentkit.trace_schema`` writes it)."""
+"""Trace files and the JSON Schema of their events (see ``agentkit.trace_schema``)."""
 
 from pathlib import Path
 

@@ -11,9 +11,9 @@ from pydantic import ValidationError
 from tqdm import tqdm
 
 from agents.pose_agent import AgentResult, PoseAgent
+from policies.fixed_order import FixedOrderPlanner
 from poseagent.commands._common import parse_intrinsics, print_json
 from poseagent.errors import CommandError
-from policies.fixed_order import FixedOrderPlanner
 from tools.core.dataset import DatasetFormatError, load_dataset
 from tools.core.metrics import FAILURE_ERROR_DEG, summarize_errors
 from tools.core.pair import ImagePair
@@ -33,22 +33,27 @@ def build_agent(args: argparse.Namespace) -> PoseAgent:
         if name not in known:
             raise CommandError(f"unknown estimator '{name}' (known: {', '.join(known)})")
     try:
-        return PoseAgent(FixedOrderPlanner(names), names, seed=args.seed,
-                         tool_time_limit_s=args.tool_time_limit)
+        return PoseAgent(
+            FixedOrderPlanner(names), names, seed=args.seed, tool_time_limit_s=args.tool_time_limit
+        )
     except ValueError as e:
         raise CommandError(str(e)) from e
 
 
 def summary_table(results: list[AgentResult]) -> str:
     scored = [r for r in results if r.e_R is not None and r.e_t is not None]
-    lines = ["| pairs | AUC@5 | AUC@10 | AUC@20 | mAA@10 | failed | estimators run / pair | s / pair |",
-             "|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    lines = [
+        "| pairs | AUC@5 | AUC@10 | AUC@20 | mAA@10 | failed | estimators run / pair | s / pair |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
     failed = sum(r.status != "ok" for r in results)
     executed = sum(len(r.executed) for r in results) / max(1, len(results))
     seconds = sum(r.latency_s.get("total", 0.0) for r in results) / max(1, len(results))
     if scored:
-        errors = [max(r.e_R or 0.0, r.e_t or 0.0) if r.status == "ok" else FAILURE_ERROR_DEG
-                  for r in scored]
+        errors = [
+            max(r.e_R or 0.0, r.e_t or 0.0) if r.status == "ok" else FAILURE_ERROR_DEG
+            for r in scored
+        ]
         s = summarize_errors(errors)
         accuracy = f"{s['auc@5']:.3f} | {s['auc@10']:.3f} | {s['auc@20']:.3f} | {s['maa@10']:.3f}"
     else:
@@ -61,9 +66,13 @@ def run_pair(args: argparse.Namespace) -> int:
     if args.K0 is None or args.K1 is None:
         raise CommandError("a single pair needs --K0 and --K1")
     try:
-        pair = ImagePair(pair_id=args.pair_id, image0=args.image0.resolve(),
-                         image1=args.image1.resolve(),
-                         K0=parse_intrinsics(args.K0, "--K0"), K1=parse_intrinsics(args.K1, "--K1"))
+        pair = ImagePair(
+            pair_id=args.pair_id,
+            image0=args.image0.resolve(),
+            image1=args.image1.resolve(),
+            K0=parse_intrinsics(args.K0, "--K0"),
+            K1=parse_intrinsics(args.K1, "--K1"),
+        )
     except ValidationError as e:
         raise CommandError(e.errors()[0]["msg"]) from e
     args.out.mkdir(parents=True, exist_ok=True)
@@ -92,9 +101,14 @@ def run_dataset(args: argparse.Namespace) -> int:
             handle.flush()
     table = summary_table(results)
     failures = [r for r in results if r.status != "ok"]
-    report = [f"# PoseAgent run on `{dataset.name}`", "",
-              f"{len(results)} pairs in {time.perf_counter() - start:.1f} s; traces in "
-              f"`{traces}`.", "", table, ""]
+    report = [
+        f"# PoseAgent run on `{dataset.name}`",
+        "",
+        f"{len(results)} pairs in {time.perf_counter() - start:.1f} s; traces in `{traces}`.",
+        "",
+        table,
+        "",
+    ]
     if failures:
         report += ["Failed pairs:", ""] + [f"- `{r.pair_id}`: {r.reason}" for r in failures]
     (args.out / "summary.md").write_text("\n".join(report) + "\n", encoding="utf-8")
@@ -121,13 +135,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--pair-id", default="pair", help="id of a single pair (names its trace)")
     parser.add_argument("--data", type=Path, help="a pairs.jsonl data-set folder")
     parser.add_argument("--limit", type=int, help="only the first N pairs of --data")
-    parser.add_argument("--estimators", help="comma-separated candidate estimators "
-                                             f"(default: {','.join(DEFAULT_ESTIMATORS)})")
+    parser.add_argument(
+        "--estimators",
+        help=f"comma-separated candidate estimators (default: {','.join(DEFAULT_ESTIMATORS)})",
+    )
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--tool-time-limit", type=float, default=120.0,
-                        help="seconds before a tool call is recorded as timed out")
-    parser.add_argument("--out", type=Path, default=DEFAULT_OUT,
-                        help=f"folder for traces and results (default: {DEFAULT_OUT})")
+    parser.add_argument(
+        "--tool-time-limit",
+        type=float,
+        default=120.0,
+        help="seconds before a tool call is recorded as timed out",
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=DEFAULT_OUT,
+        help=f"folder for traces and results (default: {DEFAULT_OUT})",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=dispatch)
-

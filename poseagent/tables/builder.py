@@ -82,8 +82,9 @@ def read_table(path: str | Path) -> list[Row]:
     return pq.read_table(path).to_pylist()
 
 
-def write_table(rows: Iterable[Row], schema: pa.Schema, path: Path,
-                sort_key: Callable[[Row], tuple[Any, ...]]) -> None:
+def write_table(
+    rows: Iterable[Row], schema: pa.Schema, path: Path, sort_key: Callable[[Row], tuple[Any, ...]]
+) -> None:
     ordered = sorted(rows, key=sort_key)
     columns = {name: [row.get(name) for row in ordered] for name in schema.names}
     table = pa.Table.from_pydict(columns, schema=schema)

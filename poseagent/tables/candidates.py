@@ -166,11 +166,18 @@ class CandidateJob:
                 with time_limit(self.time_limit_s):
                     candidate = estimator.estimate_pair(pair).candidate
             except EstimatorTimeout as e:
-                candidate = PoseCandidate(estimator=name, status="timeout", message=str(e),
-                                          total_s=time.perf_counter() - start)
+                candidate = PoseCandidate(
+                    estimator=name,
+                    status="timeout",
+                    message=str(e),
+                    total_s=time.perf_counter() - start,
+                )
             except Exception as e:  # a bug in one estimator must not abort a multi-hour build
-                candidate = PoseCandidate(estimator=name, status="failed",
-                                          message=f"{type(e).__name__}: {e}",
-                                          total_s=time.perf_counter() - start)
+                candidate = PoseCandidate(
+                    estimator=name,
+                    status="failed",
+                    message=f"{type(e).__name__}: {e}",
+                    total_s=time.perf_counter() - start,
+                )
             rows.append(candidate_row(self.dataset, pair, candidate, self.config_hash(name)))
         return rows

@@ -25,8 +25,9 @@ def easy_pair(sample_dir: Path) -> ImagePair:
     return load_dataset(sample_dir).pairs[0]
 
 
-def test_agent_solves_an_easy_sample_pair(agent: PoseAgent, easy_pair: ImagePair,
-                                          tmp_path: Path) -> None:
+def test_agent_solves_an_easy_sample_pair(
+    agent: PoseAgent, easy_pair: ImagePair, tmp_path: Path
+) -> None:
     trace = tmp_path / "run.jsonl"
     result = agent.run(easy_pair, trace_path=trace)
     assert result.status == "ok"
@@ -42,8 +43,9 @@ def test_agent_solves_an_easy_sample_pair(agent: PoseAgent, easy_pair: ImagePair
     assert [(d.source, d.name) for d in decisions] == [("planner", "rank"), ("policy", "accept")]
 
 
-def test_exact_replay_reproduces_every_decision(agent: PoseAgent, easy_pair: ImagePair,
-                                               tmp_path: Path) -> None:
+def test_exact_replay_reproduces_every_decision(
+    agent: PoseAgent, easy_pair: ImagePair, tmp_path: Path
+) -> None:
     trace = tmp_path / "run.jsonl"
     agent.run(easy_pair, trace_path=trace)
     report = replay(trace, agent.planner_for(easy_pair), strict=True)
@@ -62,8 +64,9 @@ def test_missing_image_gives_a_failure_with_reason_not_an_exception(
     assert read_trace(tmp_path / "broken.jsonl").complete
 
 
-def test_corrupt_image_fails_cleanly(agent: PoseAgent, easy_pair: ImagePair,
-                                     tmp_path: Path) -> None:
+def test_corrupt_image_fails_cleanly(
+    agent: PoseAgent, easy_pair: ImagePair, tmp_path: Path
+) -> None:
     corrupt = tmp_path / "corrupt.png"
     corrupt.write_bytes(b"\x89PNG\r\n\x1a\n garbage")
     result = agent.run(easy_pair.model_copy(update={"image0": corrupt}))
@@ -80,5 +83,5 @@ def test_budget_limits_estimators_run(easy_pair: ImagePair, tmp_path: Path) -> N
 
 
 def test_unknown_estimator_is_rejected_with_the_known_list() -> None:
-    with pytest.raises(ValueError, match="unknown estimator 'sift2' \\(known: .*sift"):
+    with pytest.raises(ValueError, match=r"unknown estimator 'sift2' \(known: .*sift"):
         PoseAgent(FixedOrderPlanner(["sift2"]), ["sift2"])

@@ -9,8 +9,20 @@ def test_run_on_a_data_set_writes_traces_results_and_summary(
     sample_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     out = tmp_path / "run"
-    code = main(["run", "--data", str(sample_dir), "--limit", "3", "--estimators", "sift",
-                 "--out", str(out), "--quiet"])
+    code = main(
+        [
+            "run",
+            "--data",
+            str(sample_dir),
+            "--limit",
+            "3",
+            "--estimators",
+            "sift",
+            "--out",
+            str(out),
+            "--quiet",
+        ]
+    )
     assert code == 0
     assert len(list((out / "traces").glob("*.jsonl"))) == 3
     assert len((out / "results.jsonl").read_text().splitlines()) == 3
@@ -19,12 +31,25 @@ def test_run_on_a_data_set_writes_traces_results_and_summary(
     assert (out / "summary.md").read_text().startswith("# PoseAgent run")
 
 
-def test_run_one_pair_prints_json(sample_dir: Path, tmp_path: Path,
-                                  capsys: pytest.CaptureFixture[str]) -> None:
+def test_run_one_pair_prints_json(
+    sample_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     images = sorted((sample_dir / "images").iterdir())
-    code = main(["run", str(images[0]), str(images[1]), "--K0", "535.4,539.2,320.1,247.6",
-                 "--K1", "535.4,539.2,320.1,247.6", "--estimators", "sift",
-                 "--out", str(tmp_path)])
+    code = main(
+        [
+            "run",
+            str(images[0]),
+            str(images[1]),
+            "--K0",
+            "535.4,539.2,320.1,247.6",
+            "--K1",
+            "535.4,539.2,320.1,247.6",
+            "--estimators",
+            "sift",
+            "--out",
+            str(tmp_path),
+        ]
+    )
     assert code == 0
     assert '"estimator": "sift"' in capsys.readouterr().out
     assert (tmp_path / "pair.trace.jsonl").is_file()

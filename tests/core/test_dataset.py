@@ -26,8 +26,16 @@ def make_set(tmp_path: Path, records: list[dict]) -> Path:
 
 
 def record(**changes: object) -> dict:
-    base = {"pair_id": "p0", "scene": "s", "image0": "images/a.png", "image1": "images/b.png",
-            "K0": K, "K1": K, "T_0to1": T, "source": "test"}
+    base = {
+        "pair_id": "p0",
+        "scene": "s",
+        "image0": "images/a.png",
+        "image1": "images/b.png",
+        "K0": K,
+        "K1": K,
+        "T_0to1": T,
+        "source": "test",
+    }
     base.update(changes)
     return base
 
@@ -59,10 +67,10 @@ def test_bad_lines_name_line_and_field(tmp_path: Path, changes: dict, message: s
 def test_missing_field_and_bad_json(tmp_path: Path) -> None:
     bad = record()
     del bad["K1"]
-    with pytest.raises(DatasetFormatError, match="pairs.jsonl:1: missing field 'K1'"):
+    with pytest.raises(DatasetFormatError, match=r"pairs\.jsonl:1: missing field 'K1'"):
         load_dataset(make_set(tmp_path, [bad]))
     (tmp_path / "pairs.jsonl").write_text(json.dumps(record()) + "\n{not json\n")
-    with pytest.raises(DatasetFormatError, match="pairs.jsonl:2: invalid JSON"):
+    with pytest.raises(DatasetFormatError, match=r"pairs\.jsonl:2: invalid JSON"):
         load_dataset(tmp_path)
 
 

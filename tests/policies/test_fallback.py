@@ -34,16 +34,24 @@ def test_passing_later_candidate_that_does_not_improve_is_not_accepted() -> None
 
 
 def test_budget_exhausted_returns_best_improving_candidate() -> None:
-    candidates = [cand("a", 3.0, 30.0), cand("b", 2.0, 20.0), cand("c", 1.0, 10.0),
-                  cand("d", 0.9, 40.0)]
+    candidates = [
+        cand("a", 3.0, 30.0),
+        cand("b", 2.0, 20.0),
+        cand("c", 1.0, 10.0),
+        cand("d", 0.9, 40.0),
+    ]
     decision = decide(candidates, CONFIG, remaining=5)
     assert (decision.kind, decision.chosen) == ("fallback", 2)
     assert "budget K spent" in decision.reason
 
 
 def test_budget_exhausted_without_improvement_returns_rank1() -> None:
-    candidates = [cand("a", 1.0, 10.0), cand("b", 2.0, 5.0), cand("c", 0.5, 12.0),
-                  cand("d", 3.0, 30.0)]
+    candidates = [
+        cand("a", 1.0, 10.0),
+        cand("b", 2.0, 5.0),
+        cand("c", 0.5, 12.0),
+        cand("d", 3.0, 30.0),
+    ]
     decision = decide(candidates, CONFIG, remaining=0)
     assert (decision.kind, decision.chosen) == ("fallback", 0)
     assert "returning rank-1" in decision.reason

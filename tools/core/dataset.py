@@ -60,14 +60,17 @@ def _matrix(value: Any, shape: tuple[int, int], where: str) -> np.ndarray:
     except (TypeError, ValueError) as e:
         raise DatasetFormatError(f"{where}: not a numeric matrix ({e})") from e
     if array.shape != shape:
-        raise DatasetFormatError(f"{where}: expected a {shape[0]}x{shape[1]} matrix, got shape "
-                                 f"{array.shape}")
+        raise DatasetFormatError(
+            f"{where}: expected a {shape[0]}x{shape[1]} matrix, got shape {array.shape}"
+        )
     if not np.all(np.isfinite(array)):
         raise DatasetFormatError(f"{where}: has non-finite entries")
     return array
 
 
-def parse_pair(record: dict[str, Any], root: Path, where: str, check_files: bool = True) -> ImagePair:
+def parse_pair(
+    record: dict[str, Any], root: Path, where: str, check_files: bool = True
+) -> ImagePair:
     """Validate one ``pairs.jsonl`` record and build an :class:`ImagePair`."""
     if not isinstance(record, dict):
         raise DatasetFormatError(f"{where}: expected a JSON object, got {type(record).__name__}")
@@ -174,7 +177,9 @@ SPLITS = ("train", "val", "test")
 
 
 def scene_split(
-    scene_keys: Iterable[str], fractions: tuple[float, float, float] = (0.6, 0.2, 0.2), seed: int = 0
+    scene_keys: Iterable[str],
+    fractions: tuple[float, float, float] = (0.6, 0.2, 0.2),
+    seed: int = 0,
 ) -> dict[str, str]:
     """Assign each scene key to train/val/test, deterministically, so splits are scene-disjoint.
 
@@ -182,7 +187,9 @@ def scene_split(
     than splits, later splits stay empty rather than sharing a scene.
     """
     if len(fractions) != 3 or any(f < 0 for f in fractions) or abs(sum(fractions) - 1) > 1e-9:
-        raise ValueError(f"fractions must be three non-negative numbers summing to 1, got {fractions}")
+        raise ValueError(
+            f"fractions must be three non-negative numbers summing to 1, got {fractions}"
+        )
     keys = sorted(set(scene_keys))
 
     def order(key: str) -> str:

@@ -121,7 +121,9 @@ class Intrinsics(BaseModel):
         if K[0, 0] <= 0 or K[1, 1] <= 0:
             raise ValueError(f"focal lengths must be positive, got fx={K[0, 0]}, fy={K[1, 1]}")
         if not np.allclose(K[2], [0, 0, 1]) or K[1, 0] != 0:
-            raise ValueError(f"K must be upper triangular with last row [0, 0, 1], got {K.tolist()}")
+            raise ValueError(
+                f"K must be upper triangular with last row [0, 0, 1], got {K.tolist()}"
+            )
         return self
 
     @property
