@@ -32,7 +32,6 @@ import resource
 import subprocess
 import sys
 import time
-from collections import defaultdict
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -45,14 +44,26 @@ if str(ROOT) not in sys.path:
 
 from tools.core.dataset import Dataset, load_dataset  # noqa: E402
 from tools.core.metrics import FAILURE_ERROR_DEG, pose_auc, pose_errors  # noqa: E402
+from tools.estimators.base import Estimator  # noqa: E402
 from tools.estimators.registry import DEFAULT_ESTIMATORS, create_estimator  # noqa: E402
 
 SOLVED_THRESHOLD_DEG = 10.0
 
 
+def build_estimator(spec: str) -> Estimator[Any]:
+    """A registry name, optionally with overrides to try a variant: ``name+key=json+key=json``
+    (e.g. ``disk_lightglue+long_side=480``)."""
+    name, *options = spec.split("+")
+    overrides = {}
+    for option in options:
+        key, _, raw = option.partition("=")
+        overrides[key] = json.loads(raw)
+    return create_estimator(name, **overrides)
+
+
 def config_hash(name: str) -> str:
     """Short hash of an estimator's effective configuration (cache invalidation key)."""
-    config = create_estimator(name).config.model_dump_json()
+    config = build_estimator(name).config.model_dump_json()
     return hashlib.sha256(f"{name}:{config}".encode()).hexdigest()[:12]
 
 
@@ -60,7 +71,7 @@ def sample_pairs(dataset: Dataset, count: int) -> list[int]:
     """``count`` pair indices evenly spaced through the file (all when count >= size)."""
     if count >= len(dataset):
         return list(range(len(dataset)))
-    return sorted({int(round(i)) for i in np.linspace(0, len(dataset) - 1, count)})
+    return sorted({round(i) for i in np.linspace(0, len(dataset) - 1, count)})
 
 
 def current_rss_mb() -> float:
@@ -77,7 +88,7 @@ def run_worker(args: argparse.Namespace) -> int:
 
     torch.set_num_threads(args.threads)
     dataset = load_dataset(args.data[0])
-    estimator = create_estimator(args.estimator)
+    estimator = build_estimator(args.estimator)
     digest = config_hash(args.estimator)
     todo = [int(i) for i in args.indices.split(",") if i]
     baseline = current_rss_mb()
@@ -92,23 +103,46 @@ def run_worker(args: argparse.Namespace) -> int:
             pair = dataset.pairs[index]
             result = estimator.estimate_pair(pair, seed=0)
             candidate = result.candidate
-            e_R, e_t = (pose_errors(candidate.cam1_from_cam0, pair.cam1_from_cam0)
-                        if pair.cam1_from_cam0 is not None else (float("nan"),) * 2)
+            e_R, e_t = (
+                pose_errors(candidate.cam1_from_cam0, pair.cam1_from_cam0)
+                if pair.cam1_from_cam0 is not None
+                else (float("nan"),) * 2
+            )
             record = {
-                "kind": "pair", "set": dataset.name, "estimator": args.estimator,
-                "config": digest, "pair_id": pair.pair_id, "status": candidate.status,
-                "e_R": e_R, "e_t": e_t, "error": max(e_R, e_t), "total_s": candidate.total_s,
-                "first": position == 0, "runtime_s": candidate.runtime_s,
-                "num_matches": candidate.num_matches, "num_inliers": candidate.num_inliers,
+                "kind": "pair",
+                "set": dataset.name,
+                "estimator": args.estimator,
+                "config": digest,
+                "pair_id": pair.pair_id,
+                "status": candidate.status,
+                "e_R": e_R,
+                "e_t": e_t,
+                "error": max(e_R, e_t),
+                "total_s": candidate.total_s,
+                "first": position == 0,
+                "runtime_s": candidate.runtime_s,
+                "num_matches": candidate.num_matches,
+                "num_inliers": candidate.num_inliers,
                 "message": candidate.message,
             }
             out.write(json.dumps(record) + "\n")
             out.flush()
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-        out.write(json.dumps({
-            "kind": "memory", "set": dataset.name, "estimator": args.estimator, "config": digest,
-            "peak_rss_mb": peak - baseline, "pairs": len(todo), "setup_s": setup_s,
-            "wall_s": time.perf_counter() - start}) + "\n")
+        out.write(
+            json.dumps(
+                {
+                    "kind": "memory",
+                    "set": dataset.name,
+                    "estimator": args.estimator,
+                    "config": digest,
+                    "peak_rss_mb": peak - baseline,
+                    "pairs": len(todo),
+                    "setup_s": setup_s,
+                    "wall_s": time.perf_counter() - start,
+                }
+            )
+            + "\n"
+        )
     return 0
 
 
@@ -137,21 +171,39 @@ def run_missing(args: argparse.Namespace, names: Sequence[str]) -> None:
         dataset = load_dataset(folder)
         indices = sample_pairs(dataset, args.pairs)
         for name in names:
-            done = {r["pair_id"] for r in read_cache(cache)
-                    if r.get("kind") == "pair" and r["set"] == dataset.name
-                    and r["estimator"] == name and r["config"] == digests[name]}
+            done = {
+                r["pair_id"]
+                for r in read_cache(cache)
+                if r.get("kind") == "pair"
+                and r["set"] == dataset.name
+                and r["estimator"] == name
+                and r["config"] == digests[name]
+            }
             todo = [i for i in indices if dataset.pairs[i].pair_id not in done]
             if not todo:
                 continue
             print(f"[{dataset.name}] {name}: {len(todo)} pairs", file=sys.stderr, flush=True)
-            command = [sys.executable, __file__, "--worker", "--data", str(folder),
-                       "--estimator", name, "--indices", ",".join(map(str, todo)),
-                       "--threads", str(args.threads), "--cache", str(cache)]
+            command = [
+                sys.executable,
+                __file__,
+                "--worker",
+                "--data",
+                str(folder),
+                "--estimator",
+                name,
+                "--indices",
+                ",".join(map(str, todo)),
+                "--threads",
+                str(args.threads),
+                "--cache",
+                str(cache),
+            ]
             subprocess.run(command, check=True)
 
 
-def summarise(records: list[dict[str, Any]], names: Sequence[str],
-              set_name: str, pair_ids: set[str]) -> dict[str, Any]:
+def summarise(
+    records: list[dict[str, Any]], names: Sequence[str], set_name: str, pair_ids: set[str]
+) -> dict[str, Any]:
     """Per-estimator metrics, oracle, wins on the pairs every estimator has a result for."""
     latest: dict[tuple[str, str], dict[str, Any]] = {}
     memory: dict[str, float] = {}
@@ -174,59 +226,90 @@ def summarise(records: list[dict[str, Any]], names: Sequence[str],
         tied = np.flatnonzero(errors[:, column] <= oracle[column] + 1e-9)
         wins[tied] += 1.0 / len(tied)
     solved = errors < SOLVED_THRESHOLD_DEG
-    rows = []
+    rows: list[dict[str, Any]] = []
     for i, name in enumerate(names):
         runs = [latest[(name, p)] for p in pairs]
         times = [r["total_s"] for r in runs if not r.get("first")] or [r["total_s"] for r in runs]
         without = np.delete(errors, i, axis=0).min(axis=0) if len(names) > 1 else oracle
-        rows.append({
-            "estimator": name,
-            **dict(zip(("auc@5", "auc@10", "auc@20"), pose_auc(errors[i], [5.0, 10.0, 20.0]),
-                       strict=True)),
-            "failure_rate": float(np.mean([r["status"] != "ok" for r in runs])),
-            "median_s": float(np.median(times)),
-            "peak_rss_mb": memory.get(name, float("nan")),
-            "win_fraction": float(wins[i] / len(pairs)),
-            "sole_solved@10": int(np.sum(solved[i] & (solved.sum(axis=0) == 1))),
-            "oracle_drop@5": float(oracle_auc5 - pose_auc(without, [5.0])[0]),
-        })
+        rows.append(
+            {
+                "estimator": name,
+                **dict(
+                    zip(
+                        ("auc@5", "auc@10", "auc@20"),
+                        pose_auc(errors[i], [5.0, 10.0, 20.0]),
+                        strict=True,
+                    )
+                ),
+                "failure_rate": float(np.mean([r["status"] != "ok" for r in runs])),
+                "median_s": float(np.median(times)),
+                "peak_rss_mb": memory.get(name, float("nan")),
+                "win_fraction": float(wins[i] / len(pairs)),
+                "sole_solved@10": int(np.sum(solved[i] & (solved.sum(axis=0) == 1))),
+                "oracle_drop@5": float(oracle_auc5 - pose_auc(without, [5.0])[0]),
+            }
+        )
     oracle_aucs = pose_auc(oracle, [5.0, 10.0, 20.0])
     best = max(rows, key=lambda row: row["auc@5"])
-    return {"set": set_name, "pairs": len(pairs), "rows": rows,
-            "oracle": dict(zip(("auc@5", "auc@10", "auc@20"), oracle_aucs, strict=True)),
-            "best_single": best["estimator"],
-            "oracle_gain@5": float(oracle_aucs[0] - best["auc@5"])}
+    return {
+        "set": set_name,
+        "pairs": len(pairs),
+        "rows": rows,
+        "oracle": dict(zip(("auc@5", "auc@10", "auc@20"), oracle_aucs, strict=True)),
+        "best_single": best["estimator"],
+        "oracle_gain@5": float(oracle_aucs[0] - best["auc@5"]),
+    }
 
 
 def markdown(summary: dict[str, Any]) -> str:
-    lines = [f"### {summary['set']} ({summary['pairs']} pairs)", "",
-             "| estimator | AUC@5 | AUC@10 | AUC@20 | fail | s/pair | peak MB | wins | "
-             "sole@10° | oracle drop@5 |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        f"### {summary['set']} ({summary['pairs']} pairs)",
+        "",
+        "| estimator | AUC@5 | AUC@10 | AUC@20 | fail | s/pair | peak MB | wins | "
+        "sole@10° | oracle drop@5 |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for row in summary["rows"]:
         lines.append(
             f"| {row['estimator']} | {row['auc@5']:.3f} | {row['auc@10']:.3f} | "
             f"{row['auc@20']:.3f} | {row['failure_rate']:.0%} | {row['median_s']:.2f} | "
             f"{row['peak_rss_mb']:.0f} | {row['win_fraction']:.0%} | {row['sole_solved@10']} | "
-            f"{row['oracle_drop@5']:.3f} |")
+            f"{row['oracle_drop@5']:.3f} |"
+        )
     oracle = summary["oracle"]
-    lines.append(f"| **oracle** | {oracle['auc@5']:.3f} | {oracle['auc@10']:.3f} | "
-                 f"{oracle['auc@20']:.3f} | | | | | | |")
-    lines += ["", f"Oracle gain over the best single estimator ({summary['best_single']}): "
-              f"{summary['oracle_gain@5'] * 100:+.1f} AUC@5 points.", ""]
+    lines.append(
+        f"| **oracle** | {oracle['auc@5']:.3f} | {oracle['auc@10']:.3f} | "
+        f"{oracle['auc@20']:.3f} | | | | | | |"
+    )
+    lines += [
+        "",
+        f"Oracle gain over the best single estimator ({summary['best_single']}): "
+        f"{summary['oracle_gain@5'] * 100:+.1f} AUC@5 points.",
+        "",
+    ]
     return "\n".join(lines)
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--data", action="append", required=True,
-                        help="data set folder (images/ + pairs.jsonl); repeatable")
+    parser.add_argument(
+        "--data",
+        action="append",
+        required=True,
+        help="data set folder (images/ + pairs.jsonl); repeatable",
+    )
     parser.add_argument("--pairs", type=int, default=20, help="pairs per set (evenly spaced)")
-    parser.add_argument("--estimators", default=",".join(DEFAULT_ESTIMATORS),
-                        help="comma-separated registry names (default: the default set)")
+    parser.add_argument(
+        "--estimators",
+        default=",".join(DEFAULT_ESTIMATORS),
+        help="comma-separated registry names (default: the default set)",
+    )
     parser.add_argument("--threads", type=int, default=1, help="torch threads per worker")
-    parser.add_argument("--cache", default="runs/bench_estimators.jsonl",
-                        help="JSONL of per-pair results; reused across runs")
+    parser.add_argument(
+        "--cache",
+        default="runs/bench_estimators.jsonl",
+        help="JSONL of per-pair results; reused across runs",
+    )
     parser.add_argument("--markdown", help="write the tables here as well as to stdout")
     parser.add_argument("--json", help="write the summaries as JSON here")
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)

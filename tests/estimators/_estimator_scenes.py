@@ -30,8 +30,11 @@ BOX_PLANES = (
 def make_texture(seed: int = 0, size: int = TEXTURE_SIZE) -> np.ndarray:
     """A colourful texture with blobs, corners and fine noise (every detector finds features)."""
     rng = np.random.default_rng(seed)
-    low = cv2.resize(rng.uniform(40, 215, (16, 16, 3)).astype(np.float32), (size, size),
-                     interpolation=cv2.INTER_CUBIC)
+    low = cv2.resize(
+        rng.uniform(40, 215, (16, 16, 3)).astype(np.float32),
+        (size, size),
+        interpolation=cv2.INTER_CUBIC,
+    )
     texture = np.clip(low, 0, 255).astype(np.uint8)
     for _ in range(900):
         colour = tuple(int(c) for c in rng.integers(0, 256, 3))
@@ -54,8 +57,14 @@ def look_rotation(yaw_deg: float, pitch_deg: float, roll_deg: float = 0.0) -> np
     return (roll @ rotation @ yaw).T
 
 
-def render_view(texture: np.ndarray, K: np.ndarray, R: np.ndarray, t: np.ndarray,
-                size: tuple[int, int], supersample: int = 2) -> np.ndarray:
+def render_view(
+    texture: np.ndarray,
+    K: np.ndarray,
+    R: np.ndarray,
+    t: np.ndarray,
+    size: tuple[int, int],
+    supersample: int = 2,
+) -> np.ndarray:
     """Render the box seen by camera ``x_cam = R x_world + t``; returns HxWx3 uint8 RGB."""
     width, height = size
     scale = supersample
@@ -81,8 +90,13 @@ def render_view(texture: np.ndarray, K: np.ndarray, R: np.ndarray, t: np.ndarray
         map_y[hit] = points[:, axes[1]] * TEXTURE_PX_PER_UNIT + oy
         best[hit] = s[hit]
     shape = (height * scale, width * scale)
-    image = cv2.remap(texture, map_x.reshape(shape), map_y.reshape(shape), cv2.INTER_LINEAR,
-                      borderMode=cv2.BORDER_REFLECT_101)
+    image = cv2.remap(
+        texture,
+        map_x.reshape(shape),
+        map_y.reshape(shape),
+        cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_REFLECT_101,
+    )
     return cv2.resize(image, (width, height), interpolation=cv2.INTER_AREA)
 
 
@@ -101,9 +115,13 @@ def default_intrinsics(size: tuple[int, int]) -> np.ndarray:
     return np.array([[focal, 0, (width - 1) / 2], [0, focal, (height - 1) / 2], [0, 0, 1.0]])
 
 
-def render_pair(size: tuple[int, int] = (320, 240), yaw_deg: float = 8.0,
-                pitch_deg: float = -3.0, centre1: tuple[float, float, float] = (0.6, 0.15, 0.4),
-                seed: int = 0) -> SyntheticPair:
+def render_pair(
+    size: tuple[int, int] = (320, 240),
+    yaw_deg: float = 8.0,
+    pitch_deg: float = -3.0,
+    centre1: tuple[float, float, float] = (0.6, 0.15, 0.4),
+    seed: int = 0,
+) -> SyntheticPair:
     """Two views of the textured box: camera 0 at the origin (= world), camera 1 moved."""
     texture = make_texture(seed)
     K = default_intrinsics(size)
@@ -115,8 +133,9 @@ def render_pair(size: tuple[int, int] = (320, 240), yaw_deg: float = 8.0,
     return SyntheticPair(image0, image1, K, K.copy(), RelativePose.from_Rt(R1, t1))
 
 
-def sampson_errors(points0: np.ndarray, points1: np.ndarray, K0: np.ndarray, K1: np.ndarray,
-                   pose: RelativePose) -> np.ndarray:
+def sampson_errors(
+    points0: np.ndarray, points1: np.ndarray, K0: np.ndarray, K1: np.ndarray, pose: RelativePose
+) -> np.ndarray:
     """(N,) Sampson distances in pixels of (N, 2) matches under ``cam1_from_cam0``."""
     t = pose.translation
     skew = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])

@@ -9,9 +9,9 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from _estimator_scenes import SyntheticPair, render_pair  # noqa: E402
+from _estimator_scenes import SyntheticPair, render_pair
 
-from tools.estimators.weights import ENV_ALLOW_DOWNLOAD, ENV_WEIGHTS  # noqa: E402
+from tools.estimators.weights import ENV_ALLOW_DOWNLOAD, ENV_WEIGHTS
 
 
 @pytest.fixture(scope="session")
@@ -21,8 +21,9 @@ def box_pair() -> SyntheticPair:
 
 
 @pytest.fixture(autouse=True)
-def offline_weights(monkeypatch: pytest.MonkeyPatch, tmp_path_factory: pytest.TempPathFactory
-                    ) -> None:
+def offline_weights(
+    monkeypatch: pytest.MonkeyPatch, tmp_path_factory: pytest.TempPathFactory
+) -> None:
     """No user weights folder, no downloads, an empty torch hub cache: only packaged wheels."""
     monkeypatch.delenv(ENV_WEIGHTS, raising=False)
     monkeypatch.delenv(ENV_ALLOW_DOWNLOAD, raising=False)

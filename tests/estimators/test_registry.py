@@ -35,7 +35,7 @@ def test_every_estimator_is_described(name: str) -> None:
     estimator = create_estimator(name)
     assert isinstance(estimator, Estimator)
     assert estimator.name == name
-    assert REQUIRED_TRAITS <= set(estimator.traits)
+    assert set(estimator.traits) >= REQUIRED_TRAITS
     assert len(estimator.description) > 40
 
 
@@ -63,8 +63,11 @@ def test_overrides_are_merged_and_unknown_options_fail_with_the_valid_ones() -> 
     assert estimator.config.ratio == 0.7
     assert estimator.config.solver.max_epipolar_error == 2.0
     assert estimator.config.solver.seed == 0  # untouched solver fields keep their defaults
-    with pytest.raises(ValueError, match=r"unknown option 'ratoi' for estimator 'sift' "
-                                         r"\(known: .*ratio.*\)"):
+    with pytest.raises(
+        ValueError,
+        match=r"unknown option 'ratoi' for estimator 'sift' "
+        r"\(known: .*ratio.*\)",
+    ):
         create_estimator("sift", ratoi=0.7)
     with pytest.raises(ValueError, match=r"unknown solver option 'sed'.*known: .*seed"):
         create_estimator("sift", solver={"sed": 1})
@@ -77,10 +80,10 @@ def test_overrides_are_merged_and_unknown_options_fail_with_the_valid_ones() -> 
 def test_config_is_frozen() -> None:
     estimator = create_estimator("akaze")
     with pytest.raises(ValueError):
-        estimator.config.long_side = 10  # type: ignore[misc]
+        estimator.config.long_side = 10
 
 
-PLUGIN_SOURCE = textwrap.dedent('''
+PLUGIN_SOURCE = textwrap.dedent("""
     from typing import Any, ClassVar
     import numpy as np
     from tools.estimators.base import Estimator, EstimatorConfig, Matches
@@ -105,11 +108,12 @@ PLUGIN_SOURCE = textwrap.dedent('''
 
     def make(**overrides: Any) -> FakeEstimator:
         return FakeEstimator(**overrides)
-''')
+""")
 
 
-def test_plugin_entry_points_register_estimators(monkeypatch: pytest.MonkeyPatch,
-                                                 tmp_path: Path) -> None:
+def test_plugin_entry_points_register_estimators(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
     (tmp_path / "fake_pose_plugin.py").write_text(PLUGIN_SOURCE)
     monkeypatch.syspath_prepend(str(tmp_path))
     entries = [
@@ -127,16 +131,35 @@ def test_plugin_entry_points_register_estimators(monkeypatch: pytest.MonkeyPatch
     assert "fake_pose" not in DEFAULT_ESTIMATORS
     plugin = create_estimator("fake_pose", count=4)
     assert plugin.name == "fake_pose"
-    assert plugin.config.count == 4  # type: ignore[attr-defined]
+    assert plugin.config.count == 4
     assert type(create_estimator("sift")).__name__ == "SiftEstimator"
-    result = plugin.estimate(np.zeros((40, 40, 3), np.uint8), np.zeros((40, 40, 3), np.uint8),
-                             np.eye(3), np.eye(3))
+    result = plugin.estimate(
+        np.zeros((40, 40, 3), np.uint8), np.zeros((40, 40, 3), np.uint8), np.eye(3), np.eye(3)
+    )
     assert result.candidate.status == "degenerate"
 
 
 def test_plugin_that_returns_something_else_is_rejected(monkeypatch: pytest.MonkeyPatch) -> None:
     entry = importlib.metadata.EntryPoint("not_an_estimator", "builtins:dict", ENTRY_POINT_GROUP)
-    monkeypatch.setattr(importlib.metadata, "entry_points",
-                        lambda group: [entry] if group == ENTRY_POINT_GROUP else [])
+    monkeypatch.setattr(
+        importlib.metadata,
+        "entry_points",
+        lambda group: [entry] if group == ENTRY_POINT_GROUP else [],
+    )
     with pytest.raises(TypeError, match="not an Estimator"):
         create_estimator("not_an_estimator")
+
+
+def test_listing_names_does_not_import_torch() -> None:
+    # The CLI builds its --estimator choices from the registry at start-up.
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; from tools.estimators.registry import estimator_names; "
+        "assert estimator_names(); print('torch' in sys.modules)"
+    )
+    root = Path(__file__).resolve().parents[2]
+    out = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "False"

@@ -14,8 +14,9 @@ K0 = np.array([[520.0, 0, 320], [0, 515.0, 240], [0, 0, 1]])
 K1 = np.array([[610.0, 0, 300], [0, 600.0, 250], [0, 0, 1]])
 
 
-def synthetic_scene(n: int = 300, noise_px: float = 0.0, outlier_fraction: float = 0.0,
-                    seed: int = 0) -> tuple[np.ndarray, np.ndarray, RelativePose]:
+def synthetic_scene(
+    n: int = 300, noise_px: float = 0.0, outlier_fraction: float = 0.0, seed: int = 0
+) -> tuple[np.ndarray, np.ndarray, RelativePose]:
     """Random 3D points in front of camera 0 projected into both cameras.
 
     ``x1 = R x0 + t``: the ground truth is cam1_from_cam0 by construction.
@@ -135,3 +136,10 @@ def test_solver_options_are_frozen_and_validated() -> None:
         SolverOptions(max_epipolar_error=0)
     with pytest.raises(ValueError):
         SolverOptions(unknown=1)  # type: ignore[call-arg]
+
+
+def test_points_that_do_not_move_are_degenerate() -> None:
+    p0, _, _ = synthetic_scene()
+    result = solve_relative_pose(p0, p0.copy(), K0, K0)
+    assert result.status == "degenerate"
+    assert "barely move" in result.message

@@ -6,8 +6,8 @@ from tools.estimators.base import (
     Estimator,
     EstimatorConfig,
     Matches,
-    SolverOptions,
     SolveResult,
+    SolverOptions,
     solve_relative_pose,
 )
 from tools.estimators.registry import (

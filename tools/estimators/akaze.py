@@ -39,19 +39,24 @@ class AkazeEstimator(Estimator[AkazeConfig]):
     config_model: ClassVar[type[EstimatorConfig]] = AkazeConfig
     default_name: ClassVar[str] = "akaze"
     base_traits: ClassVar[dict[str, str]] = {
-        "kind": "handcrafted", "density": "sparse", "detector": "akaze-hessian",
-        "descriptor": "mldb-binary", "matcher": "nn-ratio-mutual",
+        "kind": "handcrafted",
+        "density": "sparse",
+        "detector": "akaze-hessian",
+        "descriptor": "mldb-binary",
+        "matcher": "nn-ratio-mutual",
     }
 
     @property
     def description(self) -> str:
-        return ("AKAZE keypoints in a nonlinear scale space with binary MLDB descriptors and "
-                f"mutual ratio-test matching (OpenCV), at {self.config.long_side} px long side. "
-                "Handcrafted; more robust than SIFT to blur and smooth surfaces.")
+        return (
+            "AKAZE keypoints in a nonlinear scale space with binary MLDB descriptors and "
+            f"mutual ratio-test matching (OpenCV), at {self.config.long_side} px long side. "
+            "Handcrafted; more robust than SIFT to blur and smooth surfaces."
+        )
 
     def _load(self, weights: dict[str, Any]) -> Any:
         config = self.config
-        return cv2.xfeatures2d.AKAZE_create(threshold=config.threshold)
+        return cv2.xfeatures2d.AKAZE.create(threshold=config.threshold)
 
     def _match(self, image0: WorkingImage, image1: WorkingImage, timer: StageTimer) -> Matches:
         config = self.config
@@ -66,6 +71,7 @@ class AkazeEstimator(Estimator[AkazeConfig]):
                 features.append((keypoint_array(keypoints), descriptors))
         (points0, desc0), (points1, desc1) = features
         with timer.stage("match"):
-            idx0, idx1, score = ratio_match(desc0, desc1, cv2.NORM_HAMMING, config.ratio,
-                                            config.mutual)
+            idx0, idx1, score = ratio_match(
+                desc0, desc1, cv2.NORM_HAMMING, config.ratio, config.mutual
+            )
         return Matches(points0[idx0], points1[idx1], score, len(points0), len(points1))

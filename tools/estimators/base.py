@@ -72,6 +72,9 @@ class SolverOptions(BaseModel):
     # A pose supported by fewer inliers is reported as degenerate: any 5 matches fit some
     # essential matrix exactly, so a handful of inliers is no evidence of a correct pose.
     min_inliers: int = Field(8, ge=MIN_MATCHES)
+    # Median inlier displacement (pixels) below which the pair is degenerate: points that do not
+    # move (identical or flat images matched onto themselves) leave the translation undefined.
+    min_median_displacement: float = Field(0.5, ge=0)
     # Seed of poselib's RANSAC sampler: the same matches and seed give the same pose.
     seed: int = Field(0, ge=0)
 
@@ -108,9 +111,13 @@ def check_intrinsics(K: np.ndarray | list[list[float]], name: str) -> np.ndarray
     if not np.all(np.isfinite(array)):
         raise ValueError(f"{name} has non-finite entries: {array.tolist()}")
     if array[0, 0] <= 0 or array[1, 1] <= 0:
-        raise ValueError(f"{name}: focal lengths must be > 0, got fx={array[0, 0]}, fy={array[1, 1]}")
+        raise ValueError(
+            f"{name}: focal lengths must be > 0, got fx={array[0, 0]}, fy={array[1, 1]}"
+        )
     if not np.allclose(array[2], [0.0, 0.0, 1.0]) or array[1, 0] != 0:
-        raise ValueError(f"{name} must be upper triangular with last row [0, 0, 1], got {array.tolist()}")
+        raise ValueError(
+            f"{name} must be upper triangular with last row [0, 0, 1], got {array.tolist()}"
+        )
     return array
 
 
@@ -174,8 +181,12 @@ def solve_relative_pose(
     n = len(points0)
     no_inliers = np.zeros(n, dtype=bool)
     if n < MIN_MATCHES:
-        return SolveResult(None, no_inliers, "degenerate",
-                           f"only {n} matches; the 5-point solver needs at least {MIN_MATCHES}")
+        return SolveResult(
+            None,
+            no_inliers,
+            "degenerate",
+            f"only {n} matches; the 5-point solver needs at least {MIN_MATCHES}",
+        )
     points0, K0 = _remove_skew(points0, K0)
     points1, K1 = _remove_skew(points1, K1)
     ransac = {
@@ -185,7 +196,7 @@ def solve_relative_pose(
         "success_prob": options.success_prob,
         "seed": options.seed,
     }
-    # max_iterations=0 skips poselib's final bundle adjustment but keeps RANSAC's local optimisation.
+    # max_iterations=0 skips poselib's final bundle adjustment; RANSAC's local optimisation stays.
     bundle = {} if options.refine else {"max_iterations": 0}
     pose, info = poselib.estimate_relative_pose(
         points0, points1, _pinhole_camera(K0), _pinhole_camera(K1), ransac, bundle
@@ -195,9 +206,22 @@ def solve_relative_pose(
         inliers = no_inliers
     num_inliers = int(inliers.sum())
     if num_inliers < options.min_inliers:
-        return SolveResult(None, inliers, "degenerate",
-                           f"{num_inliers} inliers of {n} matches, fewer than the "
-                           f"{options.min_inliers} a pose needs")
+        return SolveResult(
+            None,
+            inliers,
+            "degenerate",
+            f"{num_inliers} inliers of {n} matches, fewer than the "
+            f"{options.min_inliers} a pose needs",
+        )
+    displacement = float(np.median(np.linalg.norm(points1[inliers] - points0[inliers], axis=1)))
+    if displacement < options.min_median_displacement:
+        return SolveResult(
+            None,
+            inliers,
+            "degenerate",
+            f"matched points barely move (median {displacement:.2f} px): no "
+            "baseline to estimate a translation from (identical images?)",
+        )
     R, t = np.asarray(pose.R, dtype=np.float64), np.asarray(pose.t, dtype=np.float64)
     norm = float(np.linalg.norm(t))
     if not (np.all(np.isfinite(R)) and np.isfinite(norm) and norm > 1e-12 and is_rotation(R, 1e-6)):
@@ -240,16 +264,19 @@ def merge_config(
     known = sorted(config_model.model_fields)
     unknown = sorted(set(overrides) - set(known))
     if unknown:
-        raise ValueError(f"unknown option '{unknown[0]}' for estimator '{estimator}' "
-                         f"(known: {', '.join(known)})")
+        raise ValueError(
+            f"unknown option '{unknown[0]}' for estimator '{estimator}' (known: {', '.join(known)})"
+        )
     merged = base.model_dump()
     for key, value in overrides.items():
         if key == "solver" and isinstance(value, Mapping):
             solver_known = sorted(SolverOptions.model_fields)
             bad = sorted(set(value) - set(solver_known))
             if bad:
-                raise ValueError(f"unknown solver option '{bad[0]}' for estimator '{estimator}' "
-                                 f"(known: {', '.join(solver_known)})")
+                raise ValueError(
+                    f"unknown solver option '{bad[0]}' for estimator '{estimator}' "
+                    f"(known: {', '.join(solver_known)})"
+                )
             merged["solver"] = {**merged["solver"], **value}
         elif isinstance(value, BaseModel):
             merged[key] = value.model_dump()
@@ -260,7 +287,9 @@ def merge_config(
     except ValidationError as e:
         first = e.errors()[0]
         where = ".".join(str(part) for part in first["loc"])
-        raise ValueError(f"invalid option '{where}' for estimator '{estimator}': {first['msg']}") from e
+        raise ValueError(
+            f"invalid option '{where}' for estimator '{estimator}': {first['msg']}"
+        ) from e
 
 
 # --------------------------------------------------------------------------------------------
@@ -370,6 +399,22 @@ def prepare_image(image: np.ndarray, name: str) -> np.ndarray:
     return rgb
 
 
+def _finite(matches: Matches) -> Matches:
+    """Drop matches with non-finite coordinates (a network's numerical accident must not reach
+    the solver, which treats non-finite input as misuse)."""
+    points0 = np.asarray(matches.points0, dtype=np.float64).reshape(-1, 2)
+    points1 = np.asarray(matches.points1, dtype=np.float64).reshape(-1, 2)
+    if len(points0) != len(points1):
+        raise ValueError(
+            f"estimator returned {len(points0)} points in image 0 but {len(points1)} in image 1"
+        )
+    keep = np.isfinite(points0).all(axis=1) & np.isfinite(points1).all(axis=1)
+    scores = None if matches.scores is None else np.asarray(matches.scores, np.float64)[keep]
+    return Matches(
+        points0[keep], points1[keep], scores, matches.num_keypoints0, matches.num_keypoints1
+    )
+
+
 # --------------------------------------------------------------------------------------------
 # The estimator contract
 # --------------------------------------------------------------------------------------------
@@ -403,8 +448,10 @@ class Estimator(ABC, Generic[ConfigT]):
         roles = set(self.weight_specs())
         bad_roles = sorted(set(self.config.weights) - roles)
         if bad_roles:
-            raise ValueError(f"unknown weight role '{bad_roles[0]}' for estimator '{self.name}' "
-                             f"(known: {', '.join(sorted(roles)) or 'none'})")
+            raise ValueError(
+                f"unknown weight role '{bad_roles[0]}' for estimator '{self.name}' "
+                f"(known: {', '.join(sorted(roles)) or 'none'})"
+            )
         self._models: Any = None
 
     # ---- description -----------------------------------------------------------------------
@@ -442,8 +489,10 @@ class Estimator(ABC, Generic[ConfigT]):
         """Load models once (idempotent). Raises WeightsUnavailableError when weights are absent."""
         if self._models is not None:
             return
-        paths = {role: locate_weights(spec, self.config.weights.get(role)).resolve()
-                 for role, spec in self.weight_specs().items()}
+        paths = {
+            role: locate_weights(spec, self.config.weights.get(role)).resolve()
+            for role, spec in self.weight_specs().items()
+        }
         self._models = self._load(paths)
 
     def _load(self, weights: dict[str, Path]) -> Any:
@@ -458,11 +507,16 @@ class Estimator(ABC, Generic[ConfigT]):
 
     # ---- running ---------------------------------------------------------------------------
 
-    def _result(self, status: EstimateStatus, message: str, timer: StageTimer, start: float,
-                **fields: Any) -> EstimateResult:
+    def _result(
+        self, status: EstimateStatus, message: str, timer: StageTimer, start: float, **fields: Any
+    ) -> EstimateResult:
         candidate = PoseCandidate(
-            estimator=self.name, status=status, message=message,
-            runtime_s=dict(timer.seconds), total_s=time.perf_counter() - start, **fields,
+            estimator=self.name,
+            status=status,
+            message=message,
+            runtime_s=dict(timer.seconds),
+            total_s=time.perf_counter() - start,
+            **fields,
         )
         return EstimateResult(candidate=candidate)
 
@@ -510,15 +564,20 @@ class Estimator(ABC, Generic[ConfigT]):
         # stay a value, so any failure while matching is reported, with its type, as "failed".
         try:
             with timer.stage("extract"):
-                work0 = working_image(rgb0, K0, self.config.long_side, self.config.upscale,
-                                      self.size_multiple)
-                work1 = working_image(rgb1, K1, self.config.long_side, self.config.upscale,
-                                      self.size_multiple)
-            matches = self._match(work0, work1, timer)
+                work0 = working_image(
+                    rgb0, K0, self.config.long_side, self.config.upscale, self.size_multiple
+                )
+                work1 = working_image(
+                    rgb1, K1, self.config.long_side, self.config.upscale, self.size_multiple
+                )
+            matches = _finite(self._match(work0, work1, timer))
         except Exception as e:
             return self._result("failed", f"matching failed: {type(e).__name__}: {e}", timer, start)
-        solver = self.config.solver if seed is None else self.config.solver.model_copy(
-            update={"seed": seed})
+        solver = (
+            self.config.solver
+            if seed is None
+            else self.config.solver.model_copy(update={"seed": seed})
+        )
         with timer.stage("solve"):
             solved = solve_relative_pose(matches.points0, matches.points1, work0.K, work1.K, solver)
         num_matches = len(matches.points0)
@@ -527,7 +586,8 @@ class Estimator(ABC, Generic[ConfigT]):
         correspondences = Correspondences.from_arrays(
             to_original_pixels(matches.points0, work0.scale),
             to_original_pixels(matches.points1, work1.scale),
-            scores, solved.inliers,
+            scores,
+            solved.inliers,
         )
         candidate = PoseCandidate(
             estimator=self.name,
@@ -557,7 +617,8 @@ class Estimator(ABC, Generic[ConfigT]):
         result = self.estimate(image0, image1, pair.K0_matrix, pair.K1_matrix, seed=seed)
         runtime = {**timer.seconds, **result.candidate.runtime_s}
         candidate = result.candidate.model_copy(
-            update={"runtime_s": runtime, "total_s": time.perf_counter() - start})
+            update={"runtime_s": runtime, "total_s": time.perf_counter() - start}
+        )
         return EstimateResult(candidate=candidate, correspondences=result.correspondences)
 
     def __repr__(self) -> str:

@@ -29,8 +29,11 @@ from tools.estimators.models import cached_model, gray_to_tensor, load_checkpoin
 from tools.estimators.weights import WeightSpec
 
 LOFTR_WEIGHTS = WeightSpec(
-    filename="loftr_outdoor.ckpt", hub_filename="loftr_outdoor.ckpt",
-    urls=tuple(LOFTR_URLS["outdoor"]), licence="Apache-2.0 (zju3dv/LoFTR)")
+    filename="loftr_outdoor.ckpt",
+    hub_filename="loftr_outdoor.ckpt",
+    urls=tuple(LOFTR_URLS["outdoor"]),
+    licence="Apache-2.0 (zju3dv/LoFTR)",
+)
 
 # kornia reports LoFTR keypoints in the reference implementation's frame, where pixel (x, y)
 # has its centre at (x + 0.5, y + 0.5); this project puts pixel centres at integers.
@@ -65,17 +68,22 @@ class LoftrEstimator(Estimator[LoftrConfig]):
     config_model: ClassVar[type[EstimatorConfig]] = LoftrConfig
     default_name: ClassVar[str] = "loftr"
     base_traits: ClassVar[dict[str, str]] = {
-        "kind": "learned", "density": "semi-dense", "detector": "none (coarse grid)",
-        "descriptor": "loftr-transformer", "matcher": "dual-softmax+refine",
+        "kind": "learned",
+        "density": "semi-dense",
+        "detector": "none (coarse grid)",
+        "descriptor": "loftr-transformer",
+        "matcher": "dual-softmax+refine",
     }
     # The coarse grid has a stride of 8; multiples of 8 keep cells aligned with pixels.
     size_multiple: ClassVar[int] = 8
 
     @property
     def description(self) -> str:
-        return ("LoFTR detector-free transformer matching (outdoor weights), at "
-                f"{self.config.long_side} px long side. Dense-ish matches on low texture and "
-                "repetitive structure; needs user-provided weights.")
+        return (
+            "LoFTR detector-free transformer matching (outdoor weights), at "
+            f"{self.config.long_side} px long side. Dense-ish matches on low texture and "
+            "repetitive structure; needs user-provided weights."
+        )
 
     def weight_specs(self) -> dict[str, WeightSpec]:
         return {"matcher": LOFTR_WEIGHTS}
@@ -86,8 +94,9 @@ class LoftrEstimator(Estimator[LoftrConfig]):
     @torch.inference_mode()
     def _match(self, image0: WorkingImage, image1: WorkingImage, timer: StageTimer) -> Matches:
         with timer.stage("match"):
-            out = self._models({"image0": gray_to_tensor(image0.image),
-                                "image1": gray_to_tensor(image1.image)})
+            out = self._models(
+                {"image0": gray_to_tensor(image0.image), "image1": gray_to_tensor(image1.image)}
+            )
         keep = out["confidence"] > self.config.min_confidence
         points0 = out["keypoints0"][keep].double().numpy() - REFERENCE_FRAME_OFFSET
         points1 = out["keypoints1"][keep].double().numpy() - REFERENCE_FRAME_OFFSET

@@ -47,10 +47,13 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
     try:
         state = torch.load(str(path), map_location="cpu", weights_only=True)
     except Exception as e:  # torch raises many types for truncated or foreign files
-        raise WeightsUnavailableError(f"cannot read checkpoint {path}: {type(e).__name__}: {e}") from e
+        raise WeightsUnavailableError(
+            f"cannot read checkpoint {path}: {type(e).__name__}: {e}"
+        ) from e
     if not isinstance(state, dict):
-        raise WeightsUnavailableError(f"checkpoint {path} holds a {type(state).__name__}, "
-                                      "expected a state dict")
+        raise WeightsUnavailableError(
+            f"checkpoint {path} holds a {type(state).__name__}, expected a state dict"
+        )
     return state
 
 
@@ -64,14 +67,16 @@ def load_into(module: torch.nn.Module, state_dict: dict[str, Any], path: Path) -
     try:
         result = module.load_state_dict(state_dict, strict=False)
     except RuntimeError as e:  # shape mismatches
-        raise WeightsUnavailableError(f"checkpoint {path} does not fit "
-                                      f"{type(module).__name__}: {e}") from e
+        raise WeightsUnavailableError(
+            f"checkpoint {path} does not fit {type(module).__name__}: {e}"
+        ) from e
     parameters = dict(module.named_parameters())
     missing = [key for key in result.missing_keys if key in parameters]
     if missing:
         raise WeightsUnavailableError(
             f"checkpoint {path} lacks {len(missing)} parameters of {type(module).__name__} "
-            f"(first: {missing[0]})")
+            f"(first: {missing[0]})"
+        )
     module.eval()
 
 

@@ -46,7 +46,12 @@ def ratio_match(
         (idx0, idx1, score): (M,) indices and (M,) score ``1 - best / second`` in [0, 1].
     """
     empty = np.zeros(0, dtype=np.int64)
-    if descriptors0 is None or descriptors1 is None or len(descriptors0) < 2 or len(descriptors1) < 2:
+    if (
+        descriptors0 is None
+        or descriptors1 is None
+        or len(descriptors0) < 2
+        or len(descriptors1) < 2
+    ):
         return empty, empty, np.zeros(0)
     matcher = cv2.BFMatcher(norm)
     knn = matcher.knnMatch(descriptors0, descriptors1, k=2)

@@ -48,25 +48,37 @@ class OrbTeblidEstimator(Estimator[OrbTeblidConfig]):
     config_model: ClassVar[type[EstimatorConfig]] = OrbTeblidConfig
     default_name: ClassVar[str] = "orb_teblid"
     base_traits: ClassVar[dict[str, str]] = {
-        "kind": "handcrafted", "density": "sparse", "detector": "orb-fast",
-        "descriptor": "teblid-binary", "matcher": "nn-ratio-mutual",
+        "kind": "handcrafted",
+        "density": "sparse",
+        "detector": "orb-fast",
+        "descriptor": "teblid-binary",
+        "matcher": "nn-ratio-mutual",
     }
 
     @property
     def description(self) -> str:
-        return ("ORB corners with learned binary TEBLID descriptors and mutual ratio-test "
-                f"matching (OpenCV), at {self.config.long_side} px long side. Fastest; suits "
-                "high-contrast man-made scenes with small viewpoint change.")
+        return (
+            "ORB corners with learned binary TEBLID descriptors and mutual ratio-test "
+            f"matching (OpenCV), at {self.config.long_side} px long side. Fastest; suits "
+            "high-contrast man-made scenes with small viewpoint change."
+        )
 
     def _load(self, weights: dict[str, Any]) -> Any:
         config = self.config
         if config.descriptor_bits not in (256, 512):
             raise ValueError(f"descriptor_bits must be 256 or 512, got {config.descriptor_bits}")
-        bits = (cv2.xfeatures2d.TEBLID_SIZE_256_BITS if config.descriptor_bits == 256
-                else cv2.xfeatures2d.TEBLID_SIZE_512_BITS)
-        orb = cv2.ORB_create(nfeatures=config.max_keypoints, scaleFactor=config.scale_factor,
-                             nlevels=config.levels, fastThreshold=config.fast_threshold)
-        return orb, cv2.xfeatures2d.TEBLID_create(TEBLID_SCALE_FOR_ORB, bits)
+        bits = (
+            cv2.xfeatures2d.TEBLID_SIZE_256_BITS
+            if config.descriptor_bits == 256
+            else cv2.xfeatures2d.TEBLID_SIZE_512_BITS
+        )
+        orb = cv2.ORB.create(
+            nfeatures=config.max_keypoints,
+            scaleFactor=config.scale_factor,
+            nlevels=config.levels,
+            fastThreshold=config.fast_threshold,
+        )
+        return orb, cv2.xfeatures2d.TEBLID.create(TEBLID_SCALE_FOR_ORB, bits)
 
     def _match(self, image0: WorkingImage, image1: WorkingImage, timer: StageTimer) -> Matches:
         config = self.config
@@ -82,6 +94,7 @@ class OrbTeblidEstimator(Estimator[OrbTeblidConfig]):
                 features.append((keypoint_array(keypoints), descriptors))
         (points0, desc0), (points1, desc1) = features
         with timer.stage("match"):
-            idx0, idx1, score = ratio_match(desc0, desc1, cv2.NORM_HAMMING, config.ratio,
-                                            config.mutual)
+            idx0, idx1, score = ratio_match(
+                desc0, desc1, cv2.NORM_HAMMING, config.ratio, config.mutual
+            )
         return Matches(points0[idx0], points1[idx1], score, len(points0), len(points1))

@@ -62,8 +62,9 @@ class EstimatorSpec:
     def factory(self) -> Callable[..., Estimator[Any]]:
         module_name, _, attribute = self.target.partition(":")
         if not module_name or not attribute:
-            raise ValueError(f"estimator '{self.name}': target {self.target!r} is not "
-                             "'module:attribute'")
+            raise ValueError(
+                f"estimator '{self.name}': target {self.target!r} is not 'module:attribute'"
+            )
         module = importlib.import_module(module_name)
         factory: Callable[..., Estimator[Any]] = getattr(module, attribute)
         return factory
@@ -74,24 +75,35 @@ _PACKAGE = "tools.estimators"
 BUILTIN_ESTIMATORS: tuple[EstimatorSpec, ...] = (
     EstimatorSpec("sift", f"{_PACKAGE}.sift:SiftEstimator", default=True),
     EstimatorSpec("orb_teblid", f"{_PACKAGE}.orb_teblid:OrbTeblidEstimator", default=True),
-    EstimatorSpec("akaze", f"{_PACKAGE}.akaze:AkazeEstimator", default=True),
+    # Registered but not in the default set: on 80 pairs of four sets it never improved the
+    # oracle of the others (first out in backward elimination; see benchmarks/).
+    EstimatorSpec("akaze", f"{_PACKAGE}.akaze:AkazeEstimator", default=False),
     EstimatorSpec("xfeat", f"{_PACKAGE}.xfeat:XFeatEstimator", default=True),
     EstimatorSpec("xfeat_star", f"{_PACKAGE}.xfeat_star:XFeatStarEstimator", default=True),
-    EstimatorSpec("xfeat_lighterglue", f"{_PACKAGE}.xfeat_lighterglue:XFeatLighterGlueEstimator",
-                  default=True),
-    EstimatorSpec("aliked_lightglue", f"{_PACKAGE}.aliked_lightglue:AlikedLightGlueEstimator",
-                  default=True),
-    EstimatorSpec("aliked_lightglue_1024",
-                  f"{_PACKAGE}.aliked_lightglue:AlikedLightGlueEstimator",
-                  defaults={"long_side": 1024}, default=True),
-    EstimatorSpec("disk_lightglue", f"{_PACKAGE}.disk_lightglue:DiskLightGlueEstimator",
-                  default=True),
+    EstimatorSpec(
+        "xfeat_lighterglue", f"{_PACKAGE}.xfeat_lighterglue:XFeatLighterGlueEstimator", default=True
+    ),
+    EstimatorSpec(
+        "aliked_lightglue", f"{_PACKAGE}.aliked_lightglue:AlikedLightGlueEstimator", default=True
+    ),
+    EstimatorSpec(
+        "aliked_lightglue_1024",
+        f"{_PACKAGE}.aliked_lightglue:AlikedLightGlueEstimator",
+        # upscale: 1024 px on every set, as the paper's SuperGlue-1600 is; on 640x480 TUM this
+        # made it the best single estimator (AUC@5 0.80 vs 0.70 without) instead of a duplicate.
+        defaults={"long_side": 1024, "upscale": True},
+        default=True,
+    ),
+    EstimatorSpec(
+        "disk_lightglue", f"{_PACKAGE}.disk_lightglue:DiskLightGlueEstimator", default=True
+    ),
     # Adapter for the paper's LoFTR: real loading code, weights supplied by the user.
     EstimatorSpec("loftr", f"{_PACKAGE}.loftr:LoftrEstimator", default=False),
 )
 
-DEFAULT_ESTIMATORS: tuple[str, ...] = tuple(spec.name for spec in BUILTIN_ESTIMATORS
-                                            if spec.default)
+DEFAULT_ESTIMATORS: tuple[str, ...] = tuple(
+    spec.name for spec in BUILTIN_ESTIMATORS if spec.default
+)
 """The estimators a candidate table is built from, in a stable order."""
 
 
@@ -105,8 +117,11 @@ def plugin_estimators() -> list[EstimatorSpec]:
     specs = []
     for entry in _entry_points():
         if entry.name in builtin:
-            logger.warning("ignoring plugin estimator %r (%s): the name belongs to a built-in",
-                           entry.name, entry.value)
+            logger.warning(
+                "ignoring plugin estimator %r (%s): the name belongs to a built-in",
+                entry.name,
+                entry.value,
+            )
             continue
         distribution = getattr(entry, "dist", None)
         source = f"plugin {distribution.name}" if distribution is not None else "plugin"
@@ -141,8 +156,10 @@ def create_estimator(name: str, **overrides: Any) -> Estimator[Any]:
         raise ValueError(f"unknown estimator '{name}' (known: {known})")
     estimator = spec.factory()(name=name, **{**spec.defaults, **overrides})
     if not isinstance(estimator, Estimator):
-        raise TypeError(f"estimator '{name}' ({spec.target}) returned "
-                        f"{type(estimator).__name__}, not an Estimator")
+        raise TypeError(
+            f"estimator '{name}' ({spec.target}) returned "
+            f"{type(estimator).__name__}, not an Estimator"
+        )
     return estimator
 
 

@@ -48,20 +48,26 @@ class SiftEstimator(Estimator[SiftConfig]):
     config_model: ClassVar[type[EstimatorConfig]] = SiftConfig
     default_name: ClassVar[str] = "sift"
     base_traits: ClassVar[dict[str, str]] = {
-        "kind": "handcrafted", "density": "sparse", "detector": "dog",
-        "descriptor": "rootsift", "matcher": "nn-ratio",
+        "kind": "handcrafted",
+        "density": "sparse",
+        "detector": "dog",
+        "descriptor": "rootsift",
+        "matcher": "nn-ratio",
     }
 
     @property
     def description(self) -> str:
-        return ("SIFT keypoints with RootSIFT descriptors and ratio-test matching (OpenCV), "
-                f"at {self.config.long_side} px long side. Handcrafted, scale and rotation "
-                "invariant: strong on sharp, textured images and large in-plane rotation.")
+        return (
+            "SIFT keypoints with RootSIFT descriptors and ratio-test matching (OpenCV), "
+            f"at {self.config.long_side} px long side. Handcrafted, scale and rotation "
+            "invariant: strong on sharp, textured images and large in-plane rotation."
+        )
 
     def _load(self, weights: dict[str, Any]) -> Any:
         config = self.config
-        return cv2.SIFT_create(nfeatures=config.max_keypoints,
-                               contrastThreshold=config.contrast_threshold)
+        return cv2.SIFT.create(
+            nfeatures=config.max_keypoints, contrastThreshold=config.contrast_threshold
+        )
 
     def _match(self, image0: WorkingImage, image1: WorkingImage, timer: StageTimer) -> Matches:
         config = self.config

@@ -38,7 +38,8 @@ class EstimateInput(BaseModel):
     K0: Matrix3 = Field(description="3x3 intrinsics of image 0, pixels of the file as given")
     K1: Matrix3 = Field(description="3x3 intrinsics of image 1, pixels of the file as given")
     return_correspondences: bool = Field(
-        False, description="include the matched pixels in the result (large)")
+        False, description="include the matched pixels in the result (large)"
+    )
 
     @field_validator("K0", "K1")
     @classmethod
@@ -64,9 +65,11 @@ class EstimateTool(Tool[EstimateInput, EstimateOutput]):
 
     def __init__(self, estimator: Estimator[Any]) -> None:
         traits = ", ".join(f"{key}={value}" for key, value in estimator.traits.items())
-        super().__init__(f"estimate_{estimator.name}",
-                         f"{estimator.description} Returns cam1_from_cam0 or a failure status. "
-                         f"Traits: {traits}.")
+        super().__init__(
+            f"estimate_{estimator.name}",
+            f"{estimator.description} Returns cam1_from_cam0 or a failure status. "
+            f"Traits: {traits}.",
+        )
         self.estimator = estimator
 
     def run(self, args: EstimateInput, ctx: ToolContext) -> EstimateOutput:
@@ -74,8 +77,9 @@ class EstimateTool(Tool[EstimateInput, EstimateOutput]):
         try:
             image0, image1 = load_rgb(args.image0), load_rgb(args.image1)
         except ImageLoadError as e:
-            candidate = PoseCandidate(estimator=self.estimator.name, status="failed",
-                                      message=str(e))
+            candidate = PoseCandidate(
+                estimator=self.estimator.name, status="failed", message=str(e)
+            )
             return EstimateOutput(candidate=candidate)
         result = self.estimator.estimate(image0, image1, args.K0, args.K1, seed=ctx.seed)
         if result.correspondences is not None:
@@ -88,5 +92,7 @@ class EstimateTool(Tool[EstimateInput, EstimateOutput]):
 
 def estimator_tools(names: Iterable[str] | None = None, **overrides: Any) -> list[EstimateTool]:
     """Tools for ``names`` (default: :data:`DEFAULT_ESTIMATORS`), in that order."""
-    return [EstimateTool(create_estimator(name, **overrides))
-            for name in (DEFAULT_ESTIMATORS if names is None else names)]
+    return [
+        EstimateTool(create_estimator(name, **overrides))
+        for name in (DEFAULT_ESTIMATORS if names is None else names)
+    ]

@@ -123,8 +123,9 @@ def locate_weights(spec: WeightSpec, explicit: str | Path | None = None) -> Weig
     if spec.package and spec.package_path:
         path_or_none = packaged_file(spec.package, spec.package_path)
         if path_or_none is not None:
-            return WeightsLocation(spec, path_or_none, "package",
-                                   f"{path_or_none} (packaged in {spec.package})")
+            return WeightsLocation(
+                spec, path_or_none, "package", f"{path_or_none} (packaged in {spec.package})"
+            )
         tried.append(f"package {spec.package} ({spec.package_path})")
     if spec.hub_filename:
         path = torch_hub_checkpoints() / spec.hub_filename
@@ -132,13 +133,19 @@ def locate_weights(spec: WeightSpec, explicit: str | Path | None = None) -> Weig
             return WeightsLocation(spec, path, "hub_cache", f"{path} (torch hub cache)")
         tried.append(str(path))
     if spec.urls and allow_download():
-        return WeightsLocation(spec, None, "download",
-                               f"not found locally; will download {spec.urls[0]} on first use "
-                               f"(${ENV_ALLOW_DOWNLOAD}=1)")
-    hint = (f"put {spec.filename} in ${ENV_WEIGHTS}"
-            + (f" or set {ENV_ALLOW_DOWNLOAD}=1 to download it" if spec.urls else ""))
-    return WeightsLocation(spec, None, "missing",
-                           f"{spec.filename} not found (tried {'; '.join(tried)}); {hint}")
+        return WeightsLocation(
+            spec,
+            None,
+            "download",
+            f"not found locally; will download {spec.urls[0]} on first use "
+            f"(${ENV_ALLOW_DOWNLOAD}=1)",
+        )
+    hint = f"put {spec.filename} in ${ENV_WEIGHTS}" + (
+        f" or set {ENV_ALLOW_DOWNLOAD}=1 to download it" if spec.urls else ""
+    )
+    return WeightsLocation(
+        spec, None, "missing", f"{spec.filename} not found (tried {'; '.join(tried)}); {hint}"
+    )
 
 
 def _download_target(spec: WeightSpec) -> Path:
@@ -149,14 +156,15 @@ def _download_target(spec: WeightSpec) -> Path:
 
 
 def download_weights(spec: WeightSpec) -> Path:
-    """Download a checkpoint from its first reachable URL (only with ``POSEAGENT_ALLOW_DOWNLOAD=1``).
+    """Download a checkpoint from its first reachable URL (only if ``POSEAGENT_ALLOW_DOWNLOAD=1``).
 
     Writes to a temporary file beside the target and renames it, so an interrupted download
     never leaves a truncated checkpoint behind.
     """
     if not allow_download():
-        raise WeightsUnavailableError(f"{spec.filename}: downloading is disabled "
-                                      f"(set {ENV_ALLOW_DOWNLOAD}=1 to allow it)")
+        raise WeightsUnavailableError(
+            f"{spec.filename}: downloading is disabled (set {ENV_ALLOW_DOWNLOAD}=1 to allow it)"
+        )
     if not spec.urls:
         raise WeightsUnavailableError(f"{spec.filename}: no download location known")
     import torch.hub  # deferred: only a download needs torch here
@@ -207,11 +215,22 @@ def weights_report(names: Sequence[str] | None = None) -> list[WeightsReportEntr
         try:
             estimator = registry.create_estimator(name)
             availability = estimator.availability()
-            entries.append(WeightsReportEntry(
-                estimator=name, default=default, available=availability.available,
-                reason=availability.reason, traits=estimator.traits))
+            entries.append(
+                WeightsReportEntry(
+                    estimator=name,
+                    default=default,
+                    available=availability.available,
+                    reason=availability.reason,
+                    traits=estimator.traits,
+                )
+            )
         except Exception as e:  # a plugin may fail in any way; report it instead of crashing
-            entries.append(WeightsReportEntry(
-                estimator=name, default=default, available=False,
-                reason=f"cannot create: {type(e).__name__}: {e}"))
+            entries.append(
+                WeightsReportEntry(
+                    estimator=name,
+                    default=default,
+                    available=False,
+                    reason=f"cannot create: {type(e).__name__}: {e}",
+                )
+            )
     return entries

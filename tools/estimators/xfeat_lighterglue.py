@@ -37,23 +37,31 @@ class XFeatLighterGlueEstimator(Estimator[XFeatLighterGlueConfig]):
     config_model: ClassVar[type[EstimatorConfig]] = XFeatLighterGlueConfig
     default_name: ClassVar[str] = "xfeat_lighterglue"
     base_traits: ClassVar[dict[str, str]] = {
-        "kind": "learned", "density": "sparse", "detector": "xfeat",
-        "descriptor": "xfeat-64", "matcher": "lighterglue",
+        "kind": "learned",
+        "density": "sparse",
+        "detector": "xfeat",
+        "descriptor": "xfeat-64",
+        "matcher": "lighterglue",
     }
 
     @property
     def description(self) -> str:
-        return ("XFeat keypoints matched by LighterGlue (a small learned attention matcher), at "
-                f"{self.config.long_side} px long side. Learned matching makes it far more robust "
-                "than XFeat+MNN to wide baselines, at a few times the cost.")
+        return (
+            "XFeat keypoints matched by LighterGlue (a small learned attention matcher), at "
+            f"{self.config.long_side} px long side. Learned matching makes it far more robust "
+            "than XFeat+MNN to wide baselines, at a few times the cost."
+        )
 
     def weight_specs(self) -> dict[str, WeightSpec]:
         return {"extractor": XFEAT_WEIGHTS, "matcher": lightglue_weight_spec("xfeat")}
 
     def _load(self, weights: dict[str, Path]) -> Any:
-        return (build_xfeat(weights["extractor"]),
-                build_lightglue("xfeat", weights["matcher"],
-                                filter_threshold=self.config.filter_threshold))
+        return (
+            build_xfeat(weights["extractor"]),
+            build_lightglue(
+                "xfeat", weights["matcher"], filter_threshold=self.config.filter_threshold
+            ),
+        )
 
     @torch.inference_mode()
     def _match(self, image0: WorkingImage, image1: WorkingImage, timer: StageTimer) -> Matches:
@@ -63,7 +71,18 @@ class XFeatLighterGlueEstimator(Estimator[XFeatLighterGlueConfig]):
             f1 = xfeat_features(extractor, image1, self.config.max_keypoints)
         with timer.stage("match"):
             idx0, idx1, scores = lightglue_match(
-                matcher, f0["keypoints"], f0["descriptors"], image0.size,
-                f1["keypoints"], f1["descriptors"], image1.size)
-        return Matches(f0["keypoints"][idx0].double().numpy(), f1["keypoints"][idx1].double().numpy(),
-                       scores.double().numpy(), len(f0["keypoints"]), len(f1["keypoints"]))
+                matcher,
+                f0["keypoints"],
+                f0["descriptors"],
+                image0.size,
+                f1["keypoints"],
+                f1["descriptors"],
+                image1.size,
+            )
+        return Matches(
+            f0["keypoints"][idx0].double().numpy(),
+            f1["keypoints"][idx1].double().numpy(),
+            scores.double().numpy(),
+            len(f0["keypoints"]),
+            len(f1["keypoints"]),
+        )

@@ -36,15 +36,20 @@ class XFeatStarEstimator(Estimator[XFeatStarConfig]):
     config_model: ClassVar[type[EstimatorConfig]] = XFeatStarConfig
     default_name: ClassVar[str] = "xfeat_star"
     base_traits: ClassVar[dict[str, str]] = {
-        "kind": "learned", "density": "semi-dense", "detector": "none (reliability map)",
-        "descriptor": "xfeat-64 coarse + fine refinement", "matcher": "mnn+refine",
+        "kind": "learned",
+        "density": "semi-dense",
+        "detector": "none (reliability map)",
+        "descriptor": "xfeat-64 coarse + fine refinement",
+        "matcher": "mnn+refine",
     }
 
     @property
     def description(self) -> str:
-        return ("XFeat* semi-dense matching: multi-scale coarse XFeat features, mutual nearest "
-                f"neighbours and learned sub-pixel refinement, at {self.config.long_side} px long "
-                "side. Many matches; helps on low texture and blur.")
+        return (
+            "XFeat* semi-dense matching: multi-scale coarse XFeat features, mutual nearest "
+            f"neighbours and learned sub-pixel refinement, at {self.config.long_side} px long "
+            "side. Many matches; helps on low texture and blur."
+        )
 
     def weight_specs(self) -> dict[str, WeightSpec]:
         return {"extractor": XFEAT_WEIGHTS}
@@ -58,6 +63,8 @@ class XFeatStarEstimator(Estimator[XFeatStarConfig]):
         # stages are timed as one "match" stage rather than reaching into private helpers.
         with timer.stage("match"):
             points0, points1 = self._models.match_xfeat_star(
-                image_to_tensor(image0.image), image_to_tensor(image1.image),
-                top_k=self.config.max_keypoints)
+                image_to_tensor(image0.image),
+                image_to_tensor(image1.image),
+                top_k=self.config.max_keypoints,
+            )
         return Matches(points0.double().numpy(), points1.double().numpy(), None, 0, 0)
