@@ -114,6 +114,40 @@ class PoseAgent:
         # profile + rank + K × (estimate + verify) + final, with room for error turns.
         self.limits = LoopLimits(max_steps=4 + 2 * self.policy.K, total_time_s=total_time_s)
 
+    @classmethod
+    def from_pretrained(
+        cls,
+        *,
+        planner: str = "learned",
+        verifier: str | None = "geometric",
+        estimators: Sequence[str] | None = None,
+        policy: FallbackConfig | None = None,
+        seed: int = 0,
+        tool_time_limit_s: float | None = 120.0,
+        planner_options: dict[str, Any] | None = None,
+    ) -> PoseAgent:
+        """The agent with the shipped ranker and verifier (nothing is trained or downloaded).
+
+        ``planner``: a name from :mod:`policies.registry` (``learned``, ``fixed``, ``random``,
+        ``oracle``); ``verifier``: a name from :mod:`tools.verifiers.registry` or None (then the
+        policy takes the first working candidate); ``estimators``: candidates (default: the
+        registry's default set).
+        """
+        from agents.profiling_agent import ProfilePairTool
+        from policies.registry import create_planner
+        from tools.estimators.registry import DEFAULT_ESTIMATORS
+        from tools.verifiers.registry import create_verifier
+
+        return cls(
+            create_planner(planner, **(planner_options or {})),
+            list(estimators or DEFAULT_ESTIMATORS),
+            profile_tool=ProfilePairTool(),
+            verify_tool=create_verifier(verifier) if verifier else None,
+            policy=policy,
+            seed=seed,
+            tool_time_limit_s=tool_time_limit_s,
+        )
+
     def planner_for(self, pair: ImagePair) -> PoseAgentPlanner:
         pair_input = {
             "image0": str(pair.image0),

@@ -11,13 +11,15 @@ from pydantic import ValidationError
 from tqdm import tqdm
 
 from agents.pose_agent import AgentResult, PoseAgent
-from policies.fixed_order import FixedOrderPlanner
+from policies.fallback import FallbackConfig
+from policies.registry import planner_names
 from poseagent.commands._common import parse_intrinsics, print_json
 from poseagent.errors import CommandError
 from tools.core.dataset import DatasetFormatError, load_dataset
 from tools.core.metrics import FAILURE_ERROR_DEG, summarize_errors
 from tools.core.pair import ImagePair
 from tools.estimators.registry import DEFAULT_ESTIMATORS, estimator_names
+from tools.verifiers.registry import VERIFIERS
 
 DEFAULT_OUT = Path("runs/latest")
 
@@ -32,11 +34,27 @@ def build_agent(args: argparse.Namespace) -> PoseAgent:
     for name in names:
         if name not in known:
             raise CommandError(f"unknown estimator '{name}' (known: {', '.join(known)})")
+    options: dict[str, object] = {}
+    if args.planner == "fixed" and args.estimators:
+        options["order"] = names
+    if args.planner == "oracle":
+        if args.data is None:
+            raise CommandError("the oracle planner needs --data (pairs with ground truth)")
+        options["tables"] = [
+            args.oracle_table or Path("data/tables") / args.data.name / "candidates.parquet"
+        ]
     try:
-        return PoseAgent(
-            FixedOrderPlanner(names), names, seed=args.seed, tool_time_limit_s=args.tool_time_limit
+        policy = FallbackConfig(K=args.K, tau_R=args.tau_r, tau_t=args.tau_t)
+        return PoseAgent.from_pretrained(
+            planner=args.planner,
+            verifier=None if args.verifier == "none" else args.verifier,
+            estimators=names,
+            policy=policy,
+            seed=args.seed,
+            tool_time_limit_s=args.tool_time_limit,
+            planner_options=options,
         )
-    except ValueError as e:
+    except (ValueError, FileNotFoundError) as e:
         raise CommandError(str(e)) from e
 
 
@@ -138,6 +156,37 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--estimators",
         help=f"comma-separated candidate estimators (default: {','.join(DEFAULT_ESTIMATORS)})",
+    )
+    parser.add_argument(
+        "--planner",
+        choices=planner_names(),
+        default="learned",
+        help="route planner (default: learned, the shipped ranker)",
+    )
+    parser.add_argument(
+        "--verifier",
+        choices=[*VERIFIERS, "none"],
+        default="geometric",
+        help="verifier behind the fallback policy (default: geometric)",
+    )
+    defaults = FallbackConfig()
+    parser.add_argument("--K", type=int, default=defaults.K, help="estimator budget per pair")
+    parser.add_argument(
+        "--tau-r",
+        type=float,
+        default=defaults.tau_R,
+        help="accept threshold on the predicted rotation error, degrees",
+    )
+    parser.add_argument(
+        "--tau-t",
+        type=float,
+        default=defaults.tau_t,
+        help="accept threshold on the predicted translation error, degrees",
+    )
+    parser.add_argument(
+        "--oracle-table",
+        type=Path,
+        help="candidate table with ground-truth errors for --planner oracle",
     )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
