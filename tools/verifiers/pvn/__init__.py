@@ -1,0 +1,1 @@
+"""The Pose Verification Network: PRoPE-conditioned transformer blocks over frozen tokens."""
