@@ -151,7 +151,10 @@ class PoseAgentPlanner:
 
     def _rank(self, step: int, state: AgentState) -> PlannerReply:
         features = dict((state.profile or {}).get("features", {}))
-        context = RouteContext(pair_id=self.pair_id, features=features, candidates=self.candidates)
+        images = [str(self.pair_input[k]) for k in ("image0", "image1") if k in self.pair_input]
+        context = RouteContext(
+            pair_id=self.pair_id, features=features, candidates=self.candidates, images=images
+        )
         route = self.route_planner.plan(context)
         if not route.route:
             raise PlannerOutputError(
@@ -166,6 +169,9 @@ class PoseAgentPlanner:
                 "route": route.route,
                 "dropped": route.dropped,
                 "profile_error": state.profile_error,
+                # Only when the planner has something to add: other planners' traces keep
+                # exactly the payload they had.
+                **({"details": route.details} if route.details else {}),
             },
             reason=route.reason,
         )

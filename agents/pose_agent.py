@@ -21,7 +21,7 @@ from agentkit.tool import Tool, ToolRegistry
 from agents.orchestrator import PoseAgentPlanner
 from policies.fallback import FallbackConfig
 from policies.route import RoutePlanner
-from tools.core.metrics import pose_errors
+from tools.core.metrics import FAILURE_ERROR_DEG, pose_errors
 from tools.core.pair import ImagePair
 from tools.core.pose import RelativePose
 from tools.estimators.registry import create_estimator
@@ -194,12 +194,16 @@ class PoseAgent:
         trace_path: str | None,
     ) -> AgentResult:
         if final is None:
+            # A run without an answer is a failure, and failures score 180° (never dropped).
+            failed = FAILURE_ERROR_DEG if pair.cam1_from_cam0 is not None else None
             return AgentResult(
                 pair_id=pair.pair_id,
                 status="failed",
                 reason=f"the loop ended with status '{status}' before an answer",
                 latency_s=latency,
                 trace_path=trace_path,
+                e_R=failed,
+                e_t=failed,
             )
         pose_dict = final.get("cam1_from_cam0")
         pose = RelativePose.model_validate(pose_dict) if pose_dict else None

@@ -15,19 +15,26 @@ from pydantic import BaseModel, ConfigDict, Field
 
 class RouteContext(BaseModel):
     """What a route planner may look at: the pair's id, its profile features (None = missing)
-    and the candidate estimators available on this machine, in registry order."""
+    and the candidate estimators available on this machine, in registry order.
+
+    ``images`` holds the pair's two image paths when the caller has them (a VLM ranker looks at
+    them; profile-only planners ignore them); empty when unknown.
+    """
 
     model_config = ConfigDict(frozen=True)
 
     pair_id: str
     features: dict[str, float | None] = Field(default_factory=dict)
     candidates: list[str]
+    images: list[str] = Field(default_factory=list)
 
 
 class Route(BaseModel):
     """A planner's answer: the estimators to try, best first, with the score of each.
 
     ``dropped`` maps estimators left out of the route to the reason (e.g. unknown to the model).
+    ``details`` is extra JSON for the recorded ``rank`` decision (e.g. a VLM ranker's calls,
+    validation errors and cost); empty for planners with nothing to add.
     """
 
     model_config = ConfigDict(frozen=True)
@@ -36,6 +43,7 @@ class Route(BaseModel):
     scores: dict[str, float]
     dropped: dict[str, str] = Field(default_factory=dict)
     reason: str = ""
+    details: dict[str, Any] = Field(default_factory=dict)
 
 
 class RoutePlanner(Protocol):
