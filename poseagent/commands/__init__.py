@@ -10,4 +10,9 @@ COMMANDS = (
     "weights",
     "table",
     "run",
+    "rank",
+    "verify",
+    "trace",
+    "baseline",
+    "eval",
 )

@@ -1,0 +1,46 @@
+"""``poseagent eval``: the evaluation report (markdown + PNG) from the cached tables."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from policies.fallback import FallbackConfig
+from poseagent.errors import CommandError
+
+
+def run(args: argparse.Namespace) -> int:
+    from poseagent.evaluation.report import write_report
+    from poseagent.ranking.data import TableError
+
+    if not args.predictions.is_file():
+        raise CommandError(
+            f"no verifier predictions at {args.predictions}: run "
+            "`poseagent verify eval --tables ... --out ...` first"
+        )
+    policy = FallbackConfig(K=args.K, tau_R=args.tau_r, tau_t=args.tau_t)
+    try:
+        path = write_report(args.tables, args.predictions, args.out, policy, args.folds)
+    except (TableError, ValueError) as e:
+        raise CommandError(str(e)) from e
+    print(path.read_text(encoding="utf-8"))
+    print(f"report written to {path}")
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("eval", help="evaluation report from the cached tables")
+    parser.add_argument("--tables", type=Path, default=Path("data/tables"))
+    parser.add_argument(
+        "--predictions",
+        type=Path,
+        default=Path("runs/verify_eval/predictions.csv"),
+        help="out-of-fold verifier predictions (from `poseagent verify eval`)",
+    )
+    parser.add_argument("--out", type=Path, default=Path("runs/eval"))
+    parser.add_argument("--folds", type=int, default=5, help="scene-grouped folds")
+    defaults = FallbackConfig()
+    parser.add_argument("--K", type=int, default=defaults.K)
+    parser.add_argument("--tau-r", type=float, default=defaults.tau_R)
+    parser.add_argument("--tau-t", type=float, default=defaults.tau_t)
+    parser.set_defaults(func=run)

@@ -1,0 +1,291 @@
+"""``poseagent eval``: the evaluation report from the cached tables (markdown + PNG figures).
+
+Protocol: grouped K-fold over ``dataset/scene`` keys. Every pair's route comes from a ranker
+trained without its scene, and its verifier predictions from ``poseagent verify eval``'s
+out-of-fold ``predictions.csv`` (also scene-disjoint). Only pairs with a candidate row, a profile
+and a prediction for every estimator are scored, and the report says how many that is per set.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from policies.fallback import FallbackConfig
+from poseagent.evaluation.policy_eval import (
+    PolicyInputs,
+    StrategyOutcome,
+    fixed_choice,
+    oracle_at,
+    predictions_matrix,
+    run_policy,
+    verifier_only,
+)
+from poseagent.ranking.data import load_tables
+from poseagent.ranking.evaluate import out_of_fold_fixed_routes, out_of_fold_scores, scene_folds
+from poseagent.ranking.metrics import routes_from_scores
+from poseagent.ranking.train import RankerConfig
+from poseagent.tables.builder import read_table
+from poseagent.traces.tables import load_predictions
+from tools.core.metrics import pose_auc
+
+THRESHOLDS = (5.0, 10.0, 20.0)
+TAU_R_GRID = (0.25, 0.5, 1.0, 2.0, 5.0)
+TAU_T_GRID = (2.0, 4.0, 6.0, 10.0, 20.0)
+
+
+def _auc(errors: np.ndarray) -> tuple[float, float, float]:
+    a5, a10, a20 = pose_auc(errors, THRESHOLDS)
+    return a5, a10, a20
+
+
+def _runtime_and_status(
+    root: Path, sets: Sequence[str]
+) -> dict[tuple[str, str], tuple[bool, float]]:
+    lookup: dict[tuple[str, str], tuple[bool, float]] = {}
+    for name in sets:
+        for row in read_table(root / name / "candidates.parquet"):
+            key = (f"{name}/{row['pair_id']}", row["estimator"])
+            lookup[key] = (row["status"] == "ok", float(row["total_s"] or 0.0))
+    return lookup
+
+
+def build_inputs(tables: Path, predictions_csv: Path, n_folds: int = 5) -> dict[str, Any]:
+    """Everything the report needs, restricted to fully covered pairs."""
+    data, coverage = load_tables(tables)
+    folds = scene_folds(data.scene_keys, n_folds)
+    scores = out_of_fold_scores(data, folds, RankerConfig())
+    learned = routes_from_scores(scores)
+    fixed = out_of_fold_fixed_routes(data, folds)
+    keys = [f"{d}/{p}" for d, p in zip(data.datasets, data.pair_ids, strict=True)]
+    predictions = load_predictions(predictions_csv)
+    pred_R, pred_t, have = predictions_matrix(keys, data.estimators, predictions)
+    status = _runtime_and_status(tables, data.dataset_names)
+    ok = np.array([[status.get((k, e), (False, 0.0))[0] for e in data.estimators] for k in keys])
+    seconds = np.array(
+        [[status.get((k, e), (False, 0.0))[1] for e in data.estimators] for k in keys]
+    )
+    keep = np.flatnonzero(have.all(axis=1))
+    inputs = PolicyInputs(
+        list(data.estimators),
+        data.errors[keep],
+        ok[keep],
+        pred_R[keep],
+        pred_t[keep],
+        seconds[keep],
+    )
+    return {
+        "inputs": inputs,
+        "learned": learned[keep],
+        "fixed": fixed[keep],
+        "datasets": np.array(data.datasets)[keep],
+        "coverage": coverage,
+        "scored": int(keep.size),
+        "usable": data.n_pairs,
+    }
+
+
+def strategies(
+    inputs: PolicyInputs, learned: np.ndarray, fixed: np.ndarray, policy: FallbackConfig
+) -> dict[str, StrategyOutcome]:
+    n = len(inputs.estimators)
+    out = {
+        "Rank-1 (ranker only)": fixed_choice(inputs, learned, 1),
+        "Rank-2": fixed_choice(inputs, learned, 2) if n > 1 else fixed_choice(inputs, learned, 1),
+        "Verifier-only (run all)": verifier_only(inputs),
+        "Fixed order + verifier": run_policy(inputs, fixed, policy),
+        "**PoseAgent**": run_policy(inputs, learned, policy),
+        "Oracle@2": oracle_at(inputs, learned, min(2, n)),
+        f"Oracle@{n}": oracle_at(inputs, learned, n),
+    }
+    return out
+
+
+def _rows(outcomes: dict[str, StrategyOutcome], mask: np.ndarray) -> list[str]:
+    lines = []
+    for name, o in outcomes.items():
+        a = _auc(o.errors[mask])
+        lines.append(
+            f"| {name} | {a[0]:.3f} | {a[1]:.3f} | {a[2]:.3f} | "
+            f"{o.executed[mask].mean():.2f} | {o.seconds[mask].mean():.2f} |"
+        )
+    return lines
+
+
+def render(result: dict[str, Any], policy: FallbackConfig, out_dir: Path) -> str:
+    inputs: PolicyInputs = result["inputs"]
+    learned, fixed, datasets = result["learned"], result["fixed"], result["datasets"]
+    if result["scored"] == 0:
+        raise ValueError(
+            "no pair has candidates, a profile and verifier predictions for every "
+            "estimator: build the tables and run `poseagent verify eval` first"
+        )
+    sets = sorted(set(datasets.tolist()))
+    groups = {**{s: datasets == s for s in sets}, "pooled": np.ones(len(datasets), bool)}
+    outcomes = strategies(inputs, learned, fixed, policy)
+    lines = [
+        "# PoseAgent evaluation",
+        "",
+        f"Policy: K={policy.K}, tau_R={policy.tau_R}°, tau_t={policy.tau_t}°. "
+        f"Pairs scored: {result['scored']} of {result['usable']} with complete tables "
+        "(scene-disjoint out-of-fold ranker and verifier).",
+        "",
+        "## Main table (AUC@5 / @10 / @20; best standalone in bold)",
+        "",
+    ]
+    header = "| estimator | " + " | ".join(groups) + " |"
+    lines += [header, "|---|" + "---:|" * len(groups)]
+    best_by_group = {}
+    for g, mask in groups.items():
+        aucs = [_auc(inputs.errors[mask, e])[0] for e in range(len(inputs.estimators))]
+        best_by_group[g] = int(np.argmax(aucs))
+    for e, name in enumerate(inputs.estimators):
+        cells = []
+        for g, mask in groups.items():
+            a = _auc(inputs.errors[mask, e])
+            cell = f"{a[0]:.3f} / {a[1]:.3f} / {a[2]:.3f}"
+            cells.append(f"**{cell}**" if best_by_group[g] == e else cell)
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    agent = outcomes["**PoseAgent**"]
+    cells = []
+    for mask in groups.values():
+        a = _auc(agent.errors[mask])
+        cells.append(f"{a[0]:.3f} / {a[1]:.3f} / {a[2]:.3f}")
+    lines += ["| **PoseAgent** | " + " | ".join(cells) + " |", ""]
+    for g, mask in groups.items():
+        lines += [
+            f"## Model selection: {g} ({int(mask.sum())} pairs)",
+            "",
+            "| strategy | AUC@5 | AUC@10 | AUC@20 | estimators run | estimator s / pair |",
+            "|---|---:|---:|---:|---:|---:|",
+            *_rows(outcomes, mask),
+            "",
+        ]
+    lines += _targets(inputs, outcomes, groups, best_by_group)
+    lines += _ablations(inputs, learned, policy)
+    lines += _figures(inputs, outcomes, groups, out_dir)
+    return "\n".join(lines) + "\n"
+
+
+def _targets(
+    inputs: PolicyInputs,
+    outcomes: dict[str, StrategyOutcome],
+    groups: dict[str, np.ndarray],
+    best: dict[str, int],
+) -> list[str]:
+    n = len(inputs.estimators)
+    agent, vonly, oracle = (
+        outcomes["**PoseAgent**"],
+        outcomes["Verifier-only (run all)"],
+        outcomes[f"Oracle@{n}"],
+    )
+    lines = [
+        "## Targets",
+        "",
+        "| set | PoseAgent − best standalone (AUC@5 pts) | gap to Oracle@N "
+        "closed | PoseAgent − Verifier-only | estimator time vs Verifier-only | "
+        "estimators run |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
+    for g, mask in groups.items():
+        a = _auc(agent.errors[mask])[0]
+        b = _auc(inputs.errors[mask, best[g]])[0]
+        o = _auc(oracle.errors[mask])[0]
+        v = _auc(vonly.errors[mask])[0]
+        closed = (a - b) / (o - b) if o > b else float("nan")
+        ratio = agent.seconds[mask].sum() / max(1e-9, vonly.seconds[mask].sum())
+        lines.append(
+            f"| {g} | {100 * (a - b):+.1f} | {100 * closed:.0f}% | {100 * (a - v):+.1f} "
+            f"| {100 * ratio:.0f}% | {agent.executed[mask].mean():.2f} |"
+        )
+    return [*lines, ""]
+
+
+def _ablations(inputs: PolicyInputs, learned: np.ndarray, policy: FallbackConfig) -> list[str]:
+    lines = [
+        "## Budget ablation (pooled)",
+        "",
+        "| K | AUC@5 | AUC@10 | AUC@20 | estimators run |",
+        "|---:|---:|---:|---:|---:|",
+    ]
+    for k in range(1, 7):
+        o = run_policy(inputs, learned, policy.model_copy(update={"K": k}))
+        a = _auc(o.errors)
+        lines.append(f"| {k} | {a[0]:.3f} | {a[1]:.3f} | {a[2]:.3f} | {o.executed.mean():.2f} |")
+    lines += [
+        "",
+        "## Threshold sweep (pooled AUC@5, estimators run)",
+        "",
+        "| tau_R \\ tau_t | " + " | ".join(f"{t:g}°" for t in TAU_T_GRID) + " |",
+        "|---:|" + "---:|" * len(TAU_T_GRID),
+    ]
+    for tau_r in TAU_R_GRID:
+        cells = []
+        for tau_t in TAU_T_GRID:
+            o = run_policy(
+                inputs, learned, policy.model_copy(update={"tau_R": tau_r, "tau_t": tau_t})
+            )
+            cells.append(f"{_auc(o.errors)[0]:.3f} ({o.executed.mean():.1f})")
+        lines.append(f"| {tau_r:g}° | " + " | ".join(cells) + " |")
+    return [*lines, ""]
+
+
+def _figures(
+    inputs: PolicyInputs,
+    outcomes: dict[str, StrategyOutcome],
+    groups: dict[str, np.ndarray],
+    out_dir: Path,
+) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(figsize=(8, 4))
+    width = 0.8 / max(1, len(groups))
+    for i, (g, mask) in enumerate(groups.items()):
+        errors = inputs.errors[mask]
+        winners = errors == errors.min(axis=1, keepdims=True)
+        share = (winners / winners.sum(axis=1, keepdims=True)).mean(axis=0)
+        ax.bar(np.arange(len(inputs.estimators)) + i * width, share, width, label=g)
+    ax.set_xticks(np.arange(len(inputs.estimators)) + 0.4 - width / 2)
+    ax.set_xticklabels(inputs.estimators, rotation=30, ha="right")
+    ax.set_ylabel("fraction of pairs won")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out_dir / "best_estimator_frequency.png", dpi=100)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(6, 4))
+    grid = np.linspace(0, 20, 201)
+    pooled = groups["pooled"]
+    for name, o in outcomes.items():
+        ax.plot(grid, [(o.errors[pooled] < t).mean() for t in grid], label=name.strip("*"))
+    ax.set_xlabel("pose error threshold (°)")
+    ax.set_ylabel("fraction of pairs")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out_dir / "cumulative_errors.png", dpi=100)
+    plt.close(fig)
+    return [
+        "## Figures",
+        "",
+        "![best estimator frequency](best_estimator_frequency.png)",
+        "",
+        "![cumulative errors](cumulative_errors.png)",
+        "",
+    ]
+
+
+def write_report(
+    tables: Path, predictions_csv: Path, out_dir: Path, policy: FallbackConfig, n_folds: int = 5
+) -> Path:
+    result = build_inputs(tables, predictions_csv, n_folds)
+    text = render(result, policy, out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / "report.md"
+    path.write_text(text, encoding="utf-8")
+    return path
