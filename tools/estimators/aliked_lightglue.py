@@ -24,7 +24,7 @@ from tools.estimators.base import (
     StageTimer,
     WorkingImage,
 )
-from tools.estimators.lightglue import build_lightglue, lightglue_match, lightglue_weight_spec
+from tools.estimators.lightglue import build_lightglue, lightglue_matches, lightglue_weight_spec
 from tools.estimators.models import cached_model, image_to_tensor, load_checkpoint, load_into
 from tools.estimators.weights import WeightSpec
 
@@ -105,7 +105,7 @@ class AlikedLightGlueEstimator(Estimator[AlikedLightGlueConfig]):
             f0 = extractor(image_to_tensor(image0.image))[0]
             f1 = extractor(image_to_tensor(image1.image))[0]
         with timer.stage("match"):
-            idx0, idx1, scores = lightglue_match(
+            return lightglue_matches(
                 matcher,
                 f0.keypoints,
                 f0.descriptors,
@@ -114,10 +114,3 @@ class AlikedLightGlueEstimator(Estimator[AlikedLightGlueConfig]):
                 f1.descriptors,
                 image1.size,
             )
-        return Matches(
-            f0.keypoints[idx0].double().numpy(),
-            f1.keypoints[idx1].double().numpy(),
-            scores.double().numpy(),
-            len(f0.keypoints),
-            len(f1.keypoints),
-        )

@@ -22,7 +22,7 @@ from tools.estimators.base import (
     StageTimer,
     WorkingImage,
 )
-from tools.estimators.lightglue import build_lightglue, lightglue_match, lightglue_weight_spec
+from tools.estimators.lightglue import build_lightglue, lightglue_matches, lightglue_weight_spec
 from tools.estimators.models import cached_model, image_to_tensor, load_checkpoint, load_into
 from tools.estimators.weights import WeightSpec, WeightsUnavailableError
 
@@ -114,7 +114,7 @@ class DiskLightGlueEstimator(Estimator[DiskLightGlueConfig]):
                 for work in (image0, image1)
             )
         with timer.stage("match"):
-            idx0, idx1, scores = lightglue_match(
+            return lightglue_matches(
                 matcher,
                 f0.keypoints,
                 f0.descriptors,
@@ -123,10 +123,3 @@ class DiskLightGlueEstimator(Estimator[DiskLightGlueConfig]):
                 f1.descriptors,
                 image1.size,
             )
-        return Matches(
-            f0.keypoints[idx0].double().numpy(),
-            f1.keypoints[idx1].double().numpy(),
-            scores.double().numpy(),
-            len(f0.keypoints),
-            len(f1.keypoints),
-        )

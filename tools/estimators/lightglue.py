@@ -16,6 +16,7 @@ import torch
 from kornia.core.download import hf_url
 from kornia.feature import LightGlue
 
+from tools.estimators.base import Matches
 from tools.estimators.models import cached_model, load_checkpoint, load_into
 from tools.estimators.weights import WeightSpec
 
@@ -119,3 +120,26 @@ def lightglue_match(
     out = model(data)
     matches, scores = out["matches"][0], out["scores"][0]
     return matches[:, 0], matches[:, 1], scores.float()
+
+
+def lightglue_matches(
+    model: LightGlue,
+    keypoints0: torch.Tensor,
+    descriptors0: torch.Tensor,
+    size0: tuple[int, int],
+    keypoints1: torch.Tensor,
+    descriptors1: torch.Tensor,
+    size1: tuple[int, int],
+) -> Matches:
+    """:func:`lightglue_match`, returned as the matched pixels every LightGlue estimator reports
+    (working-resolution pixels, with the keypoint counts of both images)."""
+    idx0, idx1, scores = lightglue_match(
+        model, keypoints0, descriptors0, size0, keypoints1, descriptors1, size1
+    )
+    return Matches(
+        keypoints0[idx0].double().numpy(),
+        keypoints1[idx1].double().numpy(),
+        scores.double().numpy(),
+        len(keypoints0),
+        len(keypoints1),
+    )

@@ -19,7 +19,7 @@ from tools.estimators.base import (
     StageTimer,
     WorkingImage,
 )
-from tools.estimators.lightglue import build_lightglue, lightglue_match, lightglue_weight_spec
+from tools.estimators.lightglue import build_lightglue, lightglue_matches, lightglue_weight_spec
 from tools.estimators.weights import WeightSpec
 from tools.estimators.xfeat import XFEAT_WEIGHTS, build_xfeat, xfeat_features
 
@@ -70,7 +70,7 @@ class XFeatLighterGlueEstimator(Estimator[XFeatLighterGlueConfig]):
             f0 = xfeat_features(extractor, image0, self.config.max_keypoints)
             f1 = xfeat_features(extractor, image1, self.config.max_keypoints)
         with timer.stage("match"):
-            idx0, idx1, scores = lightglue_match(
+            return lightglue_matches(
                 matcher,
                 f0["keypoints"],
                 f0["descriptors"],
@@ -79,10 +79,3 @@ class XFeatLighterGlueEstimator(Estimator[XFeatLighterGlueConfig]):
                 f1["descriptors"],
                 image1.size,
             )
-        return Matches(
-            f0["keypoints"][idx0].double().numpy(),
-            f1["keypoints"][idx1].double().numpy(),
-            scores.double().numpy(),
-            len(f0["keypoints"]),
-            len(f1["keypoints"]),
-        )
