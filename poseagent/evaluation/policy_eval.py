@@ -9,12 +9,14 @@ a sweep over K and thresholds costs no estimator run.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+import itertools
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from policies.fallback import FallbackConfig, VerifiedCandidate, decide
+from tools.core.metrics import pose_auc
 
 
 @dataclass(frozen=True)
@@ -31,6 +33,17 @@ class PolicyInputs:
     pred_R: np.ndarray
     pred_t: np.ndarray
     seconds: np.ndarray
+
+    def take(self, rows: np.ndarray) -> PolicyInputs:
+        """The same inputs restricted to the pairs ``rows`` (indices or a boolean mask)."""
+        return PolicyInputs(
+            self.estimators,
+            self.errors[rows],
+            self.ok[rows],
+            self.pred_R[rows],
+            self.pred_t[rows],
+            self.seconds[rows],
+        )
 
 
 @dataclass(frozen=True)
@@ -119,3 +132,72 @@ def predictions_matrix(
                 pred_R[p, e], pred_t[p, e] = value
                 have[p, e] = True
     return pred_R, pred_t, have
+
+
+BUDGET_GRID: tuple[int, ...] = (1, 2, 3, 4, 5, 6)
+TAU_R_GRID: tuple[float, ...] = (0.25, 0.5, 1.0, 2.0, 5.0)
+TAU_T_GRID: tuple[float, ...] = (2.0, 4.0, 6.0, 10.0, 20.0)
+MAX_MEAN_EXECUTED = 2.0
+"""The agent's compute target: at most this many estimators per pair on average."""
+
+
+def policy_grid(
+    budgets: Iterable[int] = BUDGET_GRID,
+    tau_R: Iterable[float] = TAU_R_GRID,
+    tau_t: Iterable[float] = TAU_T_GRID,
+) -> list[FallbackConfig]:
+    return [
+        FallbackConfig(K=k, tau_R=r, tau_t=t)
+        for k, r, t in itertools.product(budgets, tau_R, tau_t)
+    ]
+
+
+def choose_policy(
+    inputs: PolicyInputs,
+    routes: np.ndarray,
+    grid: Sequence[FallbackConfig],
+    max_mean_executed: float = MAX_MEAN_EXECUTED,
+) -> tuple[FallbackConfig, float, float]:
+    """The grid point with the best AUC@5 whose mean estimators run is within the compute
+    target (ties: fewer estimators, then the earlier grid point); the cheapest point when none
+    is within it. Returns (config, AUC@5, mean estimators run) on ``inputs``."""
+    if not grid:
+        raise ValueError("empty policy grid")
+    scored = []
+    for index, config in enumerate(grid):
+        outcome = run_policy(inputs, routes, config)
+        auc5 = float(pose_auc(outcome.errors, (5.0,))[0])
+        scored.append((auc5, float(outcome.executed.mean()), index))
+    feasible = [s for s in scored if s[1] <= max_mean_executed + 1e-9]
+    if feasible:
+        auc5, executed, index = max(feasible, key=lambda s: (s[0], -s[1], -s[2]))
+    else:
+        auc5, executed, index = min(scored, key=lambda s: (s[1], -s[0], s[2]))
+    return grid[index], auc5, executed
+
+
+def nested_policy_selection(
+    inputs: PolicyInputs,
+    routes: np.ndarray,
+    folds: np.ndarray,
+    grid: Sequence[FallbackConfig],
+    max_mean_executed: float = MAX_MEAN_EXECUTED,
+) -> tuple[StrategyOutcome, dict[int, FallbackConfig]]:
+    """Every fold's pairs run under the policy chosen on the other folds (validation), so the
+    outcome carries no threshold tuned on the pairs it is scored on."""
+    n_pairs = inputs.errors.shape[0]
+    errors, executed, seconds = np.empty(n_pairs), np.empty(n_pairs, np.int64), np.empty(n_pairs)
+    chosen: dict[int, FallbackConfig] = {}
+    for fold in np.unique(folds):
+        test, train = folds == fold, folds != fold
+        if not train.any():
+            raise ValueError("nested policy selection needs at least two folds")
+        config, _, _ = choose_policy(inputs.take(train), routes[train], grid, max_mean_executed)
+        chosen[int(fold)] = config
+        outcome = run_policy(inputs.take(test), routes[test], config)
+        errors[test], executed[test], seconds[test] = (
+            outcome.errors,
+            outcome.executed,
+            outcome.seconds,
+        )
+    return StrategyOutcome(errors, executed, seconds), chosen

@@ -16,10 +16,16 @@ import numpy as np
 
 from policies.fallback import FallbackConfig
 from poseagent.evaluation.policy_eval import (
+    MAX_MEAN_EXECUTED,
+    TAU_R_GRID,
+    TAU_T_GRID,
     PolicyInputs,
     StrategyOutcome,
+    choose_policy,
     fixed_choice,
+    nested_policy_selection,
     oracle_at,
+    policy_grid,
     predictions_matrix,
     run_policy,
     verifier_only,
@@ -33,8 +39,6 @@ from poseagent.traces.tables import load_predictions
 from tools.core.metrics import pose_auc
 
 THRESHOLDS = (5.0, 10.0, 20.0)
-TAU_R_GRID = (0.25, 0.5, 1.0, 2.0, 5.0)
-TAU_T_GRID = (2.0, 4.0, 6.0, 10.0, 20.0)
 
 
 def _auc(errors: np.ndarray) -> tuple[float, float, float]:
@@ -50,6 +54,19 @@ def _runtime_and_status(
         for row in read_table(root / name / "candidates.parquet"):
             key = (f"{name}/{row['pair_id']}", row["estimator"])
             lookup[key] = (row["status"] == "ok", float(row["total_s"] or 0.0))
+    return lookup
+
+
+def _profile_seconds(root: Path, sets: Sequence[str]) -> dict[str, float]:
+    """``dataset/pair_id`` → the profile's wall time (seconds), from the profile tables."""
+    lookup: dict[str, float] = {}
+    for name in sets:
+        path = root / name / "profiles.parquet"
+        if not path.is_file():
+            continue
+        for row in read_table(path):
+            if row.get("time_total_s") is not None:
+                lookup[f"{name}/{row['pair_id']}"] = float(row["time_total_s"])
     return lookup
 
 
@@ -69,6 +86,7 @@ def build_inputs(tables: Path, predictions_csv: Path, n_folds: int = 5) -> dict[
         [[status.get((k, e), (False, 0.0))[1] for e in data.estimators] for k in keys]
     )
     keep = np.flatnonzero(have.all(axis=1))
+    profile_s = _profile_seconds(tables, data.dataset_names)
     inputs = PolicyInputs(
         list(data.estimators),
         data.errors[keep],
@@ -82,6 +100,8 @@ def build_inputs(tables: Path, predictions_csv: Path, n_folds: int = 5) -> dict[
         "learned": learned[keep],
         "fixed": fixed[keep],
         "datasets": np.array(data.datasets)[keep],
+        "folds": folds[keep],
+        "profile_seconds": np.array([profile_s.get(keys[i], np.nan) for i in keep]),
         "coverage": coverage,
         "scored": int(keep.size),
         "usable": data.n_pairs,
@@ -165,8 +185,11 @@ def render(result: dict[str, Any], policy: FallbackConfig, out_dir: Path) -> str
             "",
         ]
     lines += _targets(inputs, outcomes, groups, best_by_group)
+    lines += _policy_selection(inputs, learned, result["folds"], groups, best_by_group)
     lines += _ablations(inputs, learned, policy)
+    lines += _latency(outcomes, result["profile_seconds"])
     lines += _figures(inputs, outcomes, groups, out_dir)
+    lines += _rank_curves(inputs, learned, out_dir)
     return "\n".join(lines) + "\n"
 
 
@@ -202,6 +225,111 @@ def _targets(
             f"| {100 * ratio:.0f}% | {agent.executed[mask].mean():.2f} |"
         )
     return [*lines, ""]
+
+
+def _policy_selection(
+    inputs: PolicyInputs,
+    learned: np.ndarray,
+    folds: np.ndarray,
+    groups: dict[str, np.ndarray],
+    best: dict[str, int],
+) -> list[str]:
+    """Choosing K, tau_R, tau_t on validation folds; the all-pairs choice is the default."""
+    grid = policy_grid()
+    lines = [
+        "## Policy parameters chosen on validation folds",
+        "",
+        f"Grid: K in 1..6 × tau_R × tau_t as in the sweep below ({len(grid)} points); "
+        f"objective: AUC@5 with at most {MAX_MEAN_EXECUTED:g} estimators run per pair on "
+        "average. Each fold's pairs run under the point chosen on the other folds (no "
+        "parameter is tuned on the pairs it is scored on):",
+        "",
+        "| held-out fold | pairs | K | tau_R | tau_t |",
+        "|---:|---:|---:|---:|---:|",
+    ]
+    if np.unique(folds).size < 2:
+        return [*lines, "(needs at least two folds)", ""]
+    nested, chosen = nested_policy_selection(inputs, learned, folds, grid)
+    for fold, config in sorted(chosen.items()):
+        lines.append(
+            f"| {fold} | {int((folds == fold).sum())} | {config.K} | {config.tau_R:g}° "
+            f"| {config.tau_t:g}° |"
+        )
+    lines += [
+        "",
+        "| set | PoseAgent (nested) AUC@5 | − best standalone (pts) | estimators run |",
+        "|---|---:|---:|---:|",
+    ]
+    for g, mask in groups.items():
+        a = _auc(nested.errors[mask])[0]
+        b = _auc(inputs.errors[mask, best[g]])[0]
+        lines.append(
+            f"| {g} | {a:.3f} | {100 * (a - b):+.1f} | {nested.executed[mask].mean():.2f} |"
+        )
+    overall, auc5, executed = choose_policy(inputs, learned, grid)
+    lines += [
+        "",
+        f"Chosen on all scored pairs (the recommended default): K={overall.K}, "
+        f"tau_R={overall.tau_R:g}°, tau_t={overall.tau_t:g}° (in-sample AUC@5 {auc5:.3f}, "
+        f"{executed:.2f} estimators per pair).",
+        "",
+    ]
+    return lines
+
+
+def _latency(outcomes: dict[str, StrategyOutcome], profile_seconds: np.ndarray) -> list[str]:
+    agent = outcomes["**PoseAgent**"]
+    vonly = outcomes["Verifier-only (run all)"]
+    have = np.isfinite(profile_seconds)
+    profile = f"{np.median(profile_seconds[have]):.3f}" if have.any() else "n/a"
+    return [
+        "## Latency per module (seconds per pair, median over scored pairs)",
+        "",
+        "| module | PoseAgent | Verifier-only (run all) |",
+        "|---|---:|---:|",
+        f"| profile (profile table) | {profile} | — |",
+        f"| estimators (candidate table) | {np.median(agent.seconds):.3f} "
+        f"| {np.median(vonly.seconds):.3f} |",
+        "",
+        "Profile and estimator times are those recorded while the tables were built, so they "
+        "include whatever else the machine ran then; quiet-machine timings are in BENCHMARKS.md. "
+        "The ranker (under 1 ms a pair) and the verifier (milliseconds a candidate) are timed "
+        "by `benchmarks/bench_ranker.py` and `benchmarks/bench_verifier.py` (BENCHMARKS.md).",
+        "",
+    ]
+
+
+def _rank_curves(inputs: PolicyInputs, learned: np.ndarray, out_dir: Path) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = len(inputs.estimators)
+    ks = np.arange(1, n + 1)
+    rank_k = [_auc(fixed_choice(inputs, learned, int(k)).errors)[0] for k in ks]
+    oracle_k = [_auc(oracle_at(inputs, learned, int(k)).errors)[0] for k in ks]
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    ax.plot(ks, rank_k, "o-", label="Rank-k (k-th of the route alone)")
+    ax.plot(ks, oracle_k, "s-", label="Oracle@k (best of the first k)")
+    ax.set_xlabel("k")
+    ax.set_ylabel("pooled AUC@5")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_dir / "rank_oracle_curves.png", dpi=100)
+    plt.close(fig)
+    return [
+        "## Rank-k and Oracle@k (pooled AUC@5)",
+        "",
+        "| k | " + " | ".join(str(k) for k in ks) + " |",
+        "|---|" + "---:|" * n,
+        "| Rank-k | " + " | ".join(f"{a:.3f}" for a in rank_k) + " |",
+        "| Oracle@k | " + " | ".join(f"{a:.3f}" for a in oracle_k) + " |",
+        "",
+        "![Rank-k and Oracle@k](rank_oracle_curves.png)",
+        "",
+    ]
 
 
 def _ablations(inputs: PolicyInputs, learned: np.ndarray, policy: FallbackConfig) -> list[str]:

@@ -114,9 +114,14 @@ def _run_ray(job: PairJob, pairs: Sequence[ImagePair], workers: int) -> Iterator
     except ImportError as e:
         raise RuntimeError("--executor ray needs Ray: pip install 'poseagent[ray]'") from e
     if not ray.is_initialized():
-        ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+        if os.environ.get("RAY_ADDRESS"):
+            # A running cluster (``ray start``): join it; its nodes bring their own CPUs.
+            ray.init(include_dashboard=False, log_to_driver=False)
+        else:
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
 
-    @ray.remote
+    # One CPU per actor, so Ray places at most one worker per core on every node.
+    @ray.remote(num_cpus=1)
     class JobActor:
         def __init__(self, job: PairJob) -> None:
             _worker_init(job, threads=1)

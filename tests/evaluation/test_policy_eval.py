@@ -3,12 +3,16 @@ import numpy as np
 from policies.fallback import FallbackConfig
 from poseagent.evaluation.policy_eval import (
     PolicyInputs,
+    choose_policy,
     fixed_choice,
+    nested_policy_selection,
     oracle_at,
+    policy_grid,
     predictions_matrix,
     run_policy,
     verifier_only,
 )
+from tools.core.metrics import pose_auc
 
 # Two pairs × three estimators a, b, c.
 INPUTS = PolicyInputs(
@@ -51,3 +55,53 @@ def test_predictions_matrix_marks_missing() -> None:
     pred_R, _, have = predictions_matrix(["p"], ["a", "b"], {("p", "a"): (1.0, 2.0)})
     assert have.tolist() == [[True, False]]
     assert pred_R[0, 0] == 1.0 and np.isinf(pred_R[0, 1])
+
+
+def _planted_inputs(pairs: int = 40) -> tuple[PolicyInputs, np.ndarray]:
+    """Rank-1 ('a') is right on even pairs and 30° off on odd ones, where 'b' is right; the
+    verifier predicts every error exactly, so only a tight threshold falls back when needed."""
+    errors = np.tile([0.5, 1.0, 90.0], (pairs, 1))
+    errors[1::2, 0] = 30.0
+    errors[1::2, 1] = 0.3
+    inputs = PolicyInputs(
+        estimators=["a", "b", "c"],
+        errors=errors,
+        ok=np.ones_like(errors, bool),
+        pred_R=errors.copy(),
+        pred_t=errors.copy(),
+        seconds=np.ones_like(errors),
+    )
+    return inputs, np.tile([0, 1, 2], (pairs, 1))
+
+
+def test_choose_policy_picks_the_best_point_within_the_compute_target() -> None:
+    inputs, routes = _planted_inputs()
+    grid = policy_grid(budgets=(1, 2, 3), tau_R=(0.25, 1.0, 50.0), tau_t=(1.0, 50.0))
+    config, auc5, executed = choose_policy(inputs, routes, grid, max_mean_executed=2.0)
+    assert executed <= 2.0
+    for other in grid:
+        outcome = run_policy(inputs, routes, other)
+        if outcome.executed.mean() <= 2.0:
+            assert pose_auc(outcome.errors, (5.0,))[0] <= auc5 + 1e-12
+    # accepting rank-1 blindly (K=1 or a loose threshold) keeps the 30° errors
+    assert config.K >= 2 and config.tau_R <= 1.0
+    assert auc5 > pose_auc(inputs.errors[:, 0], (5.0,))[0]
+
+
+def test_choose_policy_falls_back_to_the_cheapest_point_when_none_is_within_target() -> None:
+    inputs, routes = _planted_inputs()
+    grid = policy_grid(budgets=(2, 3), tau_R=(0.1,), tau_t=(0.1,))  # always runs on
+    config, _, executed = choose_policy(inputs, routes, grid, max_mean_executed=1.0)
+    assert config.K == 2 and executed == 2.0
+
+
+def test_nested_selection_scores_each_fold_with_the_other_folds_choice() -> None:
+    inputs, routes = _planted_inputs()
+    folds = np.arange(40) % 4
+    grid = policy_grid(budgets=(1, 2), tau_R=(0.25, 50.0), tau_t=(50.0,))
+    nested, chosen = nested_policy_selection(inputs, routes, folds, grid)
+    assert sorted(chosen) == [0, 1, 2, 3]
+    for fold, config in chosen.items():
+        held_out = folds == fold
+        expected = run_policy(inputs.take(held_out), routes[held_out], config)
+        np.testing.assert_array_equal(nested.errors[held_out], expected.errors)

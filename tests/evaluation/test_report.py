@@ -25,6 +25,8 @@ def test_report_renders_every_section_and_figure(tmp_path: Path) -> None:
         "learned": routes,
         "fixed": np.tile(np.arange(estimators), (pairs, 1)),
         "datasets": np.array(["s1"] * 15 + ["s2"] * 15),
+        "folds": np.arange(pairs) % 3,
+        "profile_seconds": np.full(pairs, 0.2),
         "scored": pairs,
         "usable": pairs,
     }
@@ -36,9 +38,14 @@ def test_report_renders_every_section_and_figure(tmp_path: Path) -> None:
         "## Targets",
         "## Budget ablation",
         "## Threshold sweep",
+        "## Policy parameters chosen on validation folds",
+        "## Latency per module",
         "## Figures",
+        "## Rank-k and Oracle@k",
     ):
         assert section in text
+    assert "| profile (profile table) | 0.200 |" in text
+    assert (tmp_path / "rank_oracle_curves.png").stat().st_size > 1000
     assert (tmp_path / "best_estimator_frequency.png").stat().st_size > 1000
     assert (tmp_path / "cumulative_errors.png").stat().st_size > 1000
     # the Oracle@N row is the per-pair minimum: its AUC bounds every other strategy's

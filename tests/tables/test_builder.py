@@ -127,3 +127,47 @@ def test_journal_drops_partial_last_line_and_rejects_corruption(tmp_path: Path) 
     path.write_text('{"k": "0"}\nnot json\n{"k": "1"}\n')
     with pytest.raises(ValueError, match=r"j.jsonl:2: corrupt journal line"):
         Journal(path, ("k",))
+
+
+PARALLEL_RUNNER = textwrap.dedent(
+    """
+    import sys
+    from fake_job import SlowJob
+    from poseagent.tables.builder import build_table
+    from tools.core.dataset import load_dataset
+    pairs = load_dataset(sys.argv[1]).pairs[:6]
+    report = build_table(SlowJob(0.0), pairs, sys.argv[2], progress=False,
+                         executor=sys.argv[3], workers=2, shuffle_seed=0)
+    assert (report.pairs_run, report.rows_written) == (6, 12), report
+    """
+)
+
+
+@pytest.mark.parametrize("executor", ["local", "ray"])
+def test_parallel_executors_write_the_serial_table(
+    tmp_path: Path, fake_job_dir: Path, sample_dir: Path, executor: str
+) -> None:
+    if executor == "ray":
+        pytest.importorskip("ray", reason="Ray is the optional 'ray' extra")
+    sys.path.insert(0, str(fake_job_dir))
+    try:
+        from fake_job import SlowJob
+    finally:
+        sys.path.remove(str(fake_job_dir))
+    serial = tmp_path / "serial.parquet"
+    build_table(SlowJob(0.0), load_dataset(sample_dir).pairs[:6], serial, progress=False)
+
+    parallel = tmp_path / f"{executor}.parquet"
+    # Worker processes (spawned, or Ray's) import the job module, so it goes on their path.
+    root = Path(__file__).resolve().parents[2]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(fake_job_dir), str(root)])}
+    env.pop("RAY_ADDRESS", None)
+    result = subprocess.run(
+        [sys.executable, "-c", PARALLEL_RUNNER, str(sample_dir), str(parallel), executor],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert read_table(parallel) == read_table(serial)
