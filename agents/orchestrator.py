@@ -246,21 +246,27 @@ class PoseAgentPlanner:
         assert decision.chosen is not None
         chosen = state.executed[decision.chosen]
         pose = (chosen.candidate or {}).get("cam1_from_cam0") if chosen.ok else None
+        executed = [
+            {
+                "estimator": e.estimator,
+                "status": (e.candidate or {}).get("status", "error"),
+                "message": e.error or (e.candidate or {}).get("message", ""),
+                "e_R_hat": (e.verification or {}).get("e_R_hat"),
+                "e_t_hat": (e.verification or {}).get("e_t_hat"),
+            }
+            for e in state.executed
+        ]
+        reason = decision.reason
+        if pose is None:
+            # The user-facing reason of a failure says what each estimator ran into.
+            causes = "; ".join(f"{e['estimator']}: {e['message'] or e['status']}" for e in executed)
+            reason = f"no estimator returned a pose ({causes})"
         return {
             "status": "ok" if pose is not None else "failed",
             "estimator": chosen.estimator,
             "cam1_from_cam0": pose,
             "decision": decision.kind,
-            "reason": decision.reason,
+            "reason": reason,
             "route": state.route,
-            "executed": [
-                {
-                    "estimator": e.estimator,
-                    "status": (e.candidate or {}).get("status", "error"),
-                    "message": e.error or (e.candidate or {}).get("message", ""),
-                    "e_R_hat": (e.verification or {}).get("e_R_hat"),
-                    "e_t_hat": (e.verification or {}).get("e_t_hat"),
-                }
-                for e in state.executed
-            ],
+            "executed": executed,
         }

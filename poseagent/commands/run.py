@@ -10,6 +10,7 @@ from pathlib import Path
 from pydantic import ValidationError
 from tqdm import tqdm
 
+from agentkit.logging import get_logger
 from agents.pose_agent import AgentResult, PoseAgent
 from policies.fallback import FallbackConfig
 from policies.registry import planner_names
@@ -22,6 +23,7 @@ from tools.estimators.registry import DEFAULT_ESTIMATORS, estimator_names
 from tools.verifiers.registry import VERIFIERS
 
 DEFAULT_OUT = Path("runs/latest")
+log = get_logger(__name__)
 
 
 def _safe_name(pair_id: str) -> str:
@@ -102,18 +104,41 @@ def run_pair(args: argparse.Namespace) -> int:
 
 def run_dataset(args: argparse.Namespace) -> int:
     try:
-        dataset = load_dataset(args.data)
+        # A bad line or a missing image fails that pair, not the batch: files are checked
+        # when the pair runs, malformed lines come back as rejected records.
+        dataset = load_dataset(args.data, check_files=False, skip_invalid=True)
     except DatasetFormatError as e:
         raise CommandError(str(e)) from e
     pairs = dataset.pairs[: args.limit] if args.limit else dataset.pairs
     agent = build_agent(args)
     traces = args.out / "traces"
     traces.mkdir(parents=True, exist_ok=True)
-    results: list[AgentResult] = []
+    results: list[AgentResult] = [
+        AgentResult(
+            pair_id=r.pair_id or f"line {r.line}",
+            status="failed",
+            reason=f"invalid pairs.jsonl record: {r.message}",
+        )
+        for r in dataset.rejected
+    ]
     start = time.perf_counter()
     with (args.out / "results.jsonl").open("w", encoding="utf-8") as handle:
+        for result in results:
+            handle.write(result.model_dump_json() + "\n")
         for pair in tqdm(pairs, unit="pair", disable=args.quiet, dynamic_ncols=True):
-            result = agent.run(pair, trace_path=traces / f"{_safe_name(pair.pair_id)}.jsonl")
+            trace = traces / f"{_safe_name(pair.pair_id)}.jsonl"
+            try:
+                result = agent.run(pair, trace_path=trace)
+            except Exception as e:  # one pair's fault must not end the batch
+                log.exception("pair_crashed", pair_id=pair.pair_id)
+                result = AgentResult(
+                    pair_id=pair.pair_id,
+                    status="failed",
+                    reason=f"internal error: {type(e).__name__}: {e}",
+                    trace_path=str(trace),
+                    e_R=FAILURE_ERROR_DEG if pair.cam1_from_cam0 is not None else None,
+                    e_t=FAILURE_ERROR_DEG if pair.cam1_from_cam0 is not None else None,
+                )
             results.append(result)
             handle.write(result.model_dump_json() + "\n")
             handle.flush()

@@ -85,3 +85,17 @@ def test_budget_limits_estimators_run(easy_pair: ImagePair, tmp_path: Path) -> N
 def test_unknown_estimator_is_rejected_with_the_known_list() -> None:
     with pytest.raises(ValueError, match=r"unknown estimator 'sift2' \(known: .*sift"):
         PoseAgent(FixedOrderPlanner(["sift2"]), ["sift2"])
+
+
+def test_wrong_but_valid_intrinsics_still_give_a_result_and_a_trace(
+    agent: PoseAgent, easy_pair: ImagePair, tmp_path: Path
+) -> None:
+    # A focal length ten times too long: the estimators still run; the answer may be poor,
+    # but the run ends with a result and a complete trace, never an exception.
+    K = [[5354.0, 0.0, 320.1], [0.0, 5392.0, 247.6], [0.0, 0.0, 1.0]]
+    wrong = easy_pair.model_copy(update={"K0": K, "K1": K})
+    trace = tmp_path / "wrong_k.jsonl"
+    result = agent.run(wrong, trace_path=trace)
+    assert result.status in ("ok", "failed")
+    assert result.executed and result.reason
+    assert read_trace(trace).complete

@@ -80,3 +80,53 @@ def test_bad_arguments_give_one_line_errors(
     err = capsys.readouterr().err
     assert message in err
     assert "Traceback" not in err
+
+
+def test_a_batch_survives_bad_pairs_and_names_each_failure(
+    sample_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import json
+    import shutil
+
+    import cv2
+    import numpy as np
+
+    data = tmp_path / "mixed"
+    (data / "images").mkdir(parents=True)
+    good = [json.loads(line) for line in (sample_dir / "pairs.jsonl").read_text().splitlines()[:2]]
+    for record in good:
+        for field in ("image0", "image1"):
+            shutil.copy(sample_dir / record[field], data / record[field])
+    blank = np.full((240, 320), 128, np.uint8)
+    cv2.imwrite(str(data / "images" / "blank.png"), blank)
+    missing = {**good[0], "pair_id": "missing_image", "image1": "images/nowhere.png"}
+    textureless = {
+        **good[0],
+        "pair_id": "textureless",
+        "image0": "images/blank.png",
+        "image1": "images/blank.png",
+    }
+    bad_k = {**good[1], "pair_id": "bad_intrinsics", "K0": [[-5, 0, 1], [0, 5, 1], [0, 0, 1]]}
+    lines = [good[0], missing, textureless, bad_k, good[1]]
+    text = "\n".join(json.dumps(r) for r in lines) + "\n{not json\n"
+    (data / "pairs.jsonl").write_text(text)
+
+    out = tmp_path / "run"
+    argv = ["run", "--data", str(data), "--estimators", "sift", "--planner", "fixed"]
+    code = main([*argv, "--verifier", "none", "--out", str(out), "--quiet"])
+    assert code == 0
+    results = {
+        r["pair_id"]: r for r in map(json.loads, (out / "results.jsonl").read_text().splitlines())
+    }
+    assert len(results) == 6
+    assert results[good[0]["pair_id"]]["status"] == "ok"
+    assert results[good[1]["pair_id"]]["status"] == "ok"
+    assert "not found" in results["missing_image"]["executed"][0]["message"]
+    assert results["textureless"]["status"] == "failed"
+    assert results["textureless"]["reason"].startswith("no estimator returned a pose (sift: ")
+    assert "bad_intrinsics" in results and "K0" in results["bad_intrinsics"]["reason"]
+    assert "invalid JSON" in results["line 6"]["reason"]
+    summary = (out / "summary.md").read_text()
+    for pair_id in ("missing_image", "textureless", "bad_intrinsics", "line 6"):
+        assert f"`{pair_id}`" in summary
+    assert "| 6 |" in capsys.readouterr().out

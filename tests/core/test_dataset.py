@@ -101,3 +101,24 @@ def test_scene_split_is_disjoint_deterministic_and_covers_all() -> None:
     assert scene_split(scenes, seed=4) != split
     with pytest.raises(ValueError, match="fractions"):
         scene_split(scenes, (0.5, 0.5, 0.5))
+
+
+def test_skip_invalid_keeps_good_lines_and_lists_the_rejected(tmp_path: Path) -> None:
+    records = [
+        record(),
+        record(pair_id="bad_k", K0=[[0.0, 0, 1], [0, 5, 1], [0, 0, 1]]),
+        record(),  # duplicate id
+        record(pair_id="p1"),
+    ]
+    folder = make_set(tmp_path, records)
+    with (folder / "pairs.jsonl").open("a") as handle:
+        handle.write("{not json\n")
+    dataset = load_dataset(folder, skip_invalid=True)
+    assert [p.pair_id for p in dataset.pairs] == ["p0", "p1"]
+    assert [(r.line, r.pair_id) for r in dataset.rejected] == [(2, "bad_k"), (3, "p0"), (5, None)]
+    assert "focal" in dataset.rejected[0].message
+    assert "duplicate pair_id" in dataset.rejected[1].message
+    assert "invalid JSON" in dataset.rejected[2].message
+    # the strict default still stops at the first bad line
+    with pytest.raises(DatasetFormatError, match=r"pairs\.jsonl:2"):
+        load_dataset(folder)

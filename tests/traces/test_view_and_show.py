@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from agentkit.trace import read_trace
 from poseagent.cli import main
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "traces" / "examples"
@@ -34,7 +35,9 @@ def test_show_prints_route_candidates_decisions_and_answer(
     assert "route 1. sift" in out
     assert "policy decision 'continue'" in out and "policy decision 'fallback'" in out
     assert "predicted (e_R" in out and "true (e_R" in out  # truth found beside the images
-    assert "answer  ok: sift (fallback)" in out
+    final = read_trace(EXAMPLES / "fallback.jsonl").events[-1].final
+    assert final is not None
+    assert f"answer  ok: {final['estimator']} (fallback)" in out
 
 
 def test_page_escapes_recorded_text(trace_dir: Path, tmp_path: Path) -> None:

@@ -32,12 +32,24 @@ class DatasetFormatError(ValueError):
 
 
 @dataclass(frozen=True)
+class RejectedRecord:
+    """A ``pairs.jsonl`` line left out by ``load_dataset(..., skip_invalid=True)``: its line
+    number, its ``pair_id`` when it has a readable one, and the error naming the problem."""
+
+    line: int
+    pair_id: str | None
+    message: str
+
+
+@dataclass(frozen=True)
 class Dataset:
-    """A loaded data set: its name (the folder name), root folder and pairs in file order."""
+    """A loaded data set: its name (the folder name), root folder and pairs in file order;
+    ``rejected`` lists the lines left out when loading with ``skip_invalid``."""
 
     name: str
     root: Path
     pairs: tuple[ImagePair, ...]
+    rejected: tuple[RejectedRecord, ...] = ()
 
     def __len__(self) -> int:
         return len(self.pairs)
@@ -118,31 +130,49 @@ def parse_pair(
         raise DatasetFormatError(f"{where}: {e.errors()[0]['msg']}") from e
 
 
-def load_dataset(folder: str | Path, check_files: bool = True) -> Dataset:
-    """Load a data-set folder; every problem raises :class:`DatasetFormatError` naming the line."""
+def load_dataset(
+    folder: str | Path, check_files: bool = True, skip_invalid: bool = False
+) -> Dataset:
+    """Load a data-set folder; every problem raises :class:`DatasetFormatError` naming the line.
+
+    ``skip_invalid``: a malformed line is left out and listed in ``Dataset.rejected`` instead
+    (a batch run reports it as a failed pair and goes on); a missing ``pairs.jsonl`` still
+    raises, and so does a file with neither a valid nor a rejected line.
+    """
     root = Path(folder).resolve()
     pairs_path = root / PAIRS_FILE
     if not pairs_path.is_file():
         raise DatasetFormatError(f"{root}: no {PAIRS_FILE} in this folder")
     pairs: list[ImagePair] = []
+    rejected: list[RejectedRecord] = []
     seen: set[str] = set()
     with pairs_path.open(encoding="utf-8") as handle:
         for number, line in enumerate(handle, start=1):
             if not line.strip():
                 continue
             where = f"{pairs_path}:{number}"
+            record: Any = None
             try:
-                record = json.loads(line)
-            except json.JSONDecodeError as e:
-                raise DatasetFormatError(f"{where}: invalid JSON ({e.msg})") from e
-            pair = parse_pair(record, root, where, check_files=check_files)
-            if pair.pair_id in seen:
-                raise DatasetFormatError(f"{where}: duplicate pair_id '{pair.pair_id}'")
+                try:
+                    record = json.loads(line)
+                except json.JSONDecodeError as e:
+                    raise DatasetFormatError(f"{where}: invalid JSON ({e.msg})") from e
+                pair = parse_pair(record, root, where, check_files=check_files)
+                if pair.pair_id in seen:
+                    raise DatasetFormatError(f"{where}: duplicate pair_id '{pair.pair_id}'")
+            except DatasetFormatError as e:
+                if not skip_invalid:
+                    raise
+                pair_id = record.get("pair_id") if isinstance(record, dict) else None
+                rejected.append(
+                    RejectedRecord(number, None if pair_id is None else str(pair_id), str(e))
+                )
+                continue
             seen.add(pair.pair_id)
             pairs.append(pair)
-    if not pairs:
+    if not pairs and not rejected:
         raise DatasetFormatError(f"{pairs_path}: no pairs")
-    return Dataset(root.name, root, tuple(pairs))
+    return Dataset(root.name, root, tuple(pairs), tuple(rejected))
 
 
 def pair_record(pair: ImagePair, root: Path) -> dict[str, Any]:
