@@ -187,7 +187,7 @@ def render(result: dict[str, Any], policy: FallbackConfig, out_dir: Path) -> str
     lines += _targets(inputs, outcomes, groups, best_by_group)
     lines += _policy_selection(inputs, learned, result["folds"], groups, best_by_group)
     lines += _ablations(inputs, learned, policy)
-    lines += _latency(outcomes, result["profile_seconds"])
+    lines += _latency(inputs, outcomes, result["profile_seconds"])
     lines += _figures(inputs, outcomes, groups, out_dir)
     lines += _rank_curves(inputs, learned, out_dir)
     return "\n".join(lines) + "\n"
@@ -277,19 +277,26 @@ def _policy_selection(
     return lines
 
 
-def _latency(outcomes: dict[str, StrategyOutcome], profile_seconds: np.ndarray) -> list[str]:
+def _latency(
+    inputs: PolicyInputs, outcomes: dict[str, StrategyOutcome], profile_seconds: np.ndarray
+) -> list[str]:
     agent = outcomes["**PoseAgent**"]
     vonly = outcomes["Verifier-only (run all)"]
     have = np.isfinite(profile_seconds)
     profile = f"{np.median(profile_seconds[have]):.3f}" if have.any() else "n/a"
+    per_estimator = ", ".join(
+        f"{name} {np.median(inputs.seconds[:, e]):.3f}" for e, name in enumerate(inputs.estimators)
+    )
     return [
         "## Latency per module (seconds per pair, median over scored pairs)",
         "",
         "| module | PoseAgent | Verifier-only (run all) |",
         "|---|---:|---:|",
         f"| profile (profile table) | {profile} | — |",
-        f"| estimators (candidate table) | {np.median(agent.seconds):.3f} "
+        f"| estimators, all that ran (candidate table) | {np.median(agent.seconds):.3f} "
         f"| {np.median(vonly.seconds):.3f} |",
+        "",
+        f"One run of each estimator (median s): {per_estimator}.",
         "",
         "Profile and estimator times are those recorded while the tables were built, so they "
         "include whatever else the machine ran then; quiet-machine timings are in BENCHMARKS.md. "
