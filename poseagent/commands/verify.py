@@ -223,7 +223,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     train_parser.add_argument("--out", type=Path, help="checkpoint to write (default: shipped)")
     train_parser.add_argument("--seed", type=int, default=0)
     train_parser.add_argument(
-        "--preset", default="shipped", help="PVN training preset (see PVNTrainConfig.preset)"
+        "--preset", default="hour", help="PVN training preset (see PVNTrainConfig.preset)"
     )
     train_parser.add_argument("--steps", type=int, help="override the preset's step count")
     train_parser.add_argument(

@@ -69,18 +69,18 @@ class PVNTrainConfig(BaseModel):
     def preset(cls, name: str) -> PVNTrainConfig:
         """Named configurations (the CLI's ``--preset``):
 
-        - ``hour``: the documented full run at the default 12×16 token grid: 3000 steps of 32
-          candidates at ~1.0 s a step with ONE thread (measured on the shared 2-core machine,
-          where 2 threads were slower), i.e. about 50–55 minutes; resumable with ``--resume``;
-        - ``shipped``: the short run that produced ``poseagent/models/pvn.pt``: the same blocks
-          on the cached tokens pooled to 6×8 (0.23 s a step, 4.5× cheaper), 600 steps in
-          about 3 minutes; see the checkpoint's ``meta`` for its validation curve;
+        - ``hour``: the documented full run that produced ``poseagent/models/pvn.pt``, at the
+          default 12×16 token grid: 3000 steps of 32 candidates, about 1.2 s a step with ONE
+          thread on the shared 2-core machine (2 threads were slower), 59 minutes for the shipped
+          checkpoint; resumable with ``--resume``;
+        - ``quick``: the same blocks on the cached tokens pooled to 6×8 (0.23 s a step, 4.5×
+          cheaper), 600 steps in about 3 minutes (the checkpoint shipped before the hour run);
         - ``fold``: the per-fold run of ``poseagent verify eval --verifiers pvn``;
         - ``tiny``: a seconds-long smoke run for tests.
         """
         presets: dict[str, dict[str, Any]] = {
             "hour": {},
-            "shipped": {
+            "quick": {
                 "steps": 600,
                 "val_every": 50,
                 "checkpoint_every": 50,
