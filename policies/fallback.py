@@ -25,16 +25,18 @@ DecisionKind = Literal["accept", "continue", "fallback"]
 
 
 class FallbackConfig(BaseModel):
-    """Thresholds and budget; defaults chosen on the validation split (see BENCHMARKS.md)."""
+    """Thresholds and budget. The paper used K=4, 0.5°, 6°; these defaults are the point of
+    ``poseagent eval``'s grid with the best AUC@5 at most 2 estimators a pair on average, chosen
+    on the out-of-fold predictions of the committed tables (1,035 pairs; BENCHMARKS.md)."""
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
     # Maximum predicted rotation error (degrees) for a candidate to be accepted.
-    tau_R: float = Field(0.5, gt=0)
+    tau_R: float = Field(5.0, gt=0)
     # Maximum predicted translation-direction error (degrees) for a candidate to be accepted.
-    tau_t: float = Field(6.0, gt=0)
+    tau_t: float = Field(10.0, gt=0)
     # Most estimators run on one pair (the budget), rank-1 included.
-    K: int = Field(4, ge=1)
+    K: int = Field(3, ge=1)
 
 
 class VerifiedCandidate(BaseModel):
