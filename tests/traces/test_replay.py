@@ -116,7 +116,7 @@ def test_policy_sweep_over_tables_with_predictions(candidate_table: Path) -> Non
     # Predictions = the true errors: a perfect verifier accepts what truly passes the thresholds.
     predictions = {key: (r["e_R"], r["e_t"]) for key, r in rows.items() if r["status"] == "ok"}
     tables = TableExecutor(candidate_table, verifier_predictions=predictions)
-    configs = [FallbackConfig(K=k) for k in (1, 2)] + [FallbackConfig(tau_R=0.01, tau_t=0.01)]
+    configs = [FallbackConfig(K=k) for k in (1, 2)] + [FallbackConfig(K=4, tau_R=0.01, tau_t=0.01)]
     results = sweep_policy(tables, FixedOrderPlanner(["sift", "orb_teblid"]), configs)
     assert [r.config.K for r in results] == [1, 2, 4]
     assert results[0].summary["mean_executed"] == 1.0
