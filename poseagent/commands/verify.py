@@ -85,7 +85,9 @@ def train_command(args: argparse.Namespace) -> int:
         from poseagent.verification.geometric_training import train_and_save
 
         out = args.out or Path("poseagent/models/verifier_geometric.json")
-        summary = train_and_save(datasets, args.tables, args.cache, out, seed=args.seed)
+        summary = train_and_save(
+            datasets, args.tables, args.cache, out, seed=args.seed, progress=not args.quiet
+        )
         print(json.dumps(summary, indent=1))
         return 0
     from poseagent.verification.pvn_training import PVNTrainConfig, train_pvn_command

@@ -196,12 +196,13 @@ def train_and_save(
     *,
     seed: int = 0,
     config: GeometricTrainConfig | None = None,
+    progress: bool = True,
 ) -> dict[str, Any]:
     """``poseagent verify train``: train on every pair of ``datasets`` and write ``out``."""
     config = (config or GeometricTrainConfig()).model_copy(update={"seed": seed})
     data = load_verifier_data(datasets, tables)
     model, summary = train_geometric(
-        data, sorted(data.pairs), PairCache(cache_root), config, progress=True
+        data, sorted(data.pairs), PairCache(cache_root), config, progress=progress
     )
     per_set: dict[str, int] = {}
     for key in data.table:
