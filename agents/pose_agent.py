@@ -70,6 +70,28 @@ class AgentResult(BaseModel):
     e_R: float | None = None
     e_t: float | None = None
 
+    @classmethod
+    def failure(
+        cls,
+        pair: ImagePair,
+        reason: str,
+        *,
+        latency_s: dict[str, float] | None = None,
+        trace_path: str | None = None,
+    ) -> AgentResult:
+        """A run without an answer: failures score 180° when the pair has ground truth
+        (never dropped from an evaluation)."""
+        failed = FAILURE_ERROR_DEG if pair.cam1_from_cam0 is not None else None
+        return cls(
+            pair_id=pair.pair_id,
+            status="failed",
+            reason=reason,
+            latency_s=latency_s or {},
+            trace_path=trace_path,
+            e_R=failed,
+            e_t=failed,
+        )
+
 
 class PoseAgent:
     """Runs the PoseAgent loop on image pairs.
@@ -194,16 +216,11 @@ class PoseAgent:
         trace_path: str | None,
     ) -> AgentResult:
         if final is None:
-            # A run without an answer is a failure, and failures score 180° (never dropped).
-            failed = FAILURE_ERROR_DEG if pair.cam1_from_cam0 is not None else None
-            return AgentResult(
-                pair_id=pair.pair_id,
-                status="failed",
-                reason=f"the loop ended with status '{status}' before an answer",
+            return AgentResult.failure(
+                pair,
+                f"the loop ended with status '{status}' before an answer",
                 latency_s=latency,
                 trace_path=trace_path,
-                e_R=failed,
-                e_t=failed,
             )
         pose_dict = final.get("cam1_from_cam0")
         pose = RelativePose.model_validate(pose_dict) if pose_dict else None

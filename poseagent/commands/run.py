@@ -131,13 +131,8 @@ def run_dataset(args: argparse.Namespace) -> int:
                 result = agent.run(pair, trace_path=trace)
             except Exception as e:  # one pair's fault must not end the batch
                 log.exception("pair_crashed", pair_id=pair.pair_id)
-                result = AgentResult(
-                    pair_id=pair.pair_id,
-                    status="failed",
-                    reason=f"internal error: {type(e).__name__}: {e}",
-                    trace_path=str(trace),
-                    e_R=FAILURE_ERROR_DEG if pair.cam1_from_cam0 is not None else None,
-                    e_t=FAILURE_ERROR_DEG if pair.cam1_from_cam0 is not None else None,
+                result = AgentResult.failure(
+                    pair, f"internal error: {type(e).__name__}: {e}", trace_path=str(trace)
                 )
             results.append(result)
             handle.write(result.model_dump_json() + "\n")

@@ -130,3 +130,34 @@ def test_a_batch_survives_bad_pairs_and_names_each_failure(
     for pair_id in ("missing_image", "textureless", "bad_intrinsics", "line 6"):
         assert f"`{pair_id}`" in summary
     assert "| 6 |" in capsys.readouterr().out
+
+
+def test_a_pair_that_crashes_the_agent_is_reported_and_the_batch_goes_on(
+    sample_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import json
+
+    from agents.pose_agent import AgentResult, PoseAgent
+    from tools.core.pair import ImagePair
+
+    original = PoseAgent.run
+    first = json.loads((sample_dir / "pairs.jsonl").read_text().splitlines()[0])["pair_id"]
+
+    def crash_on_first(
+        self: PoseAgent, pair: ImagePair, trace_path: str | Path | None = None
+    ) -> AgentResult:
+        if pair.pair_id == first:
+            raise RuntimeError("planted bug")
+        return original(self, pair, trace_path=trace_path)
+
+    monkeypatch.setattr(PoseAgent, "run", crash_on_first)
+    out = tmp_path / "run"
+    argv = ["run", "--data", str(sample_dir), "--limit", "2", "--estimators", "sift"]
+    assert (
+        main([*argv, "--planner", "fixed", "--verifier", "none", "--out", str(out), "--quiet"]) == 0
+    )
+    results = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
+    assert [r["status"] for r in results] == ["failed", "ok"]
+    assert results[0]["reason"] == "internal error: RuntimeError: planted bug"
+    assert results[0]["e_R"] == 180.0  # a crash scores as a failure, it is not dropped
+    assert f"`{first}`: internal error" in (out / "summary.md").read_text()
