@@ -18,6 +18,10 @@ from structlog.typing import FilteringBoundLogger
 _LEVELS = ("CRITICAL", "ERROR", "WARNING", "INFO", "DEBUG")
 
 
+def _stderr_logger(*_args: Any) -> structlog.PrintLogger:
+    return structlog.PrintLogger(sys.stderr)
+
+
 def configure_logging(level: str | int | None = None) -> None:
     """Send logs at ``level`` and above to stderr (default: $AGENTKIT_LOG_LEVEL or WARNING)."""
     if level is None:
@@ -36,7 +40,9 @@ def configure_logging(level: str | int | None = None) -> None:
         # A filtering logger makes disabled levels no-op methods: debug calls in the loop's hot
         # path cost a method lookup, not an event dict.
         wrapper_class=structlog.make_filtering_bound_logger(int(level)),
-        logger_factory=structlog.PrintLoggerFactory(sys.stderr),
+        # sys.stderr is looked up per logger, not bound once: a stream that was swapped out
+        # (redirected, or captured and closed by a test harness) must not break later logging.
+        logger_factory=_stderr_logger,
         cache_logger_on_first_use=False,
     )
 
