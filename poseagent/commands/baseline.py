@@ -20,8 +20,6 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Protocol
 
-from tqdm import tqdm
-
 from agents.pose_agent import AgentResult
 from agents.sandbox import SandboxLimits
 from agents.vlm.client import (
@@ -36,9 +34,8 @@ from agents.vlm.client import (
     image_tokens,
     resolve_model,
 )
-from poseagent.commands.run import _safe_name, summary_table
+from poseagent.commands.run import load_batch, run_batch, write_summary
 from poseagent.errors import CommandError
-from tools.core.dataset import DatasetFormatError, load_dataset
 from tools.core.pair import ImagePair
 
 BASELINES = ("vlm-ranker", "vlm-ranker-verified", "vlm-coder")
@@ -139,10 +136,7 @@ def dispatch(
         transport = factory()
     except MissingAPIKeyError as e:
         raise CommandError(e.message) from e
-    try:
-        dataset = load_dataset(args.data)
-    except DatasetFormatError as e:
-        raise CommandError(str(e)) from e
+    dataset = load_batch(args.data)
     pairs = list(dataset.pairs[: args.limit] if args.limit else dataset.pairs)
     estimators = [n for n in args.estimators.split(",") if n]
     client = VLMClient.from_env(
@@ -159,32 +153,24 @@ def dispatch(
     )
     _confirm(args, cost)
     runner = _runner(args, client, estimators)
-    traces = args.out / "traces"
-    traces.mkdir(parents=True, exist_ok=True)
-    results: list[AgentResult] = []
     start = time.perf_counter()
-    with (args.out / "results.jsonl").open("w", encoding="utf-8") as handle:
-        for pair in tqdm(pairs, unit="pair", disable=args.quiet, dynamic_ncols=True):
-            result = runner.run(pair, trace_path=traces / f"{_safe_name(pair.pair_id)}.jsonl")
-            results.append(result)
-            handle.write(result.model_dump_json() + "\n")
-            handle.flush()
+    results = run_batch(
+        lambda pair, trace: runner.run(pair, trace_path=trace),
+        dataset,
+        pairs,
+        args.out,
+        args.quiet,
+    )
     usage = client.usage
-    failures = [r for r in results if r.status != "ok"]
-    report = [
+    header = [
         f"# PoseAgent run on `{dataset.name}` ({args.baseline}, {client.config.model})",
         "",
-        f"{len(results)} pairs in {time.perf_counter() - start:.1f} s; traces in `{traces}`.",
+        f"{len(results)} pairs in {time.perf_counter() - start:.1f} s; "
+        f"traces in `{args.out / 'traces'}`.",
         f"VLM calls: {usage.calls}; tokens in/out: {usage.input_tokens}/{usage.output_tokens}; "
         f"estimated cost ${usage.cost_usd:.4f} (transport: {client.transport.name}).",
-        "",
-        summary_table(results),
-        "",
     ]
-    if failures:
-        report += ["Failed pairs:", ""] + [f"- `{r.pair_id}`: {r.reason}" for r in failures]
-    (args.out / "summary.md").write_text("\n".join(report) + "\n", encoding="utf-8")
-    print("\n".join(report))
+    write_summary(args.out, header, results)
     return 0
 
 

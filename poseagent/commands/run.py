@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import re
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from pydantic import ValidationError
@@ -16,7 +17,7 @@ from policies.fallback import FallbackConfig
 from policies.registry import planner_names
 from poseagent.commands._common import parse_intrinsics, print_json
 from poseagent.errors import CommandError
-from tools.core.dataset import DatasetFormatError, load_dataset
+from tools.core.dataset import Dataset, DatasetFormatError, load_dataset
 from tools.core.metrics import FAILURE_ERROR_DEG, summarize_errors
 from tools.core.pair import ImagePair
 from tools.estimators.registry import DEFAULT_ESTIMATORS, estimator_names
@@ -102,18 +103,27 @@ def run_pair(args: argparse.Namespace) -> int:
     return 0 if result.status == "ok" else 1
 
 
-def run_dataset(args: argparse.Namespace) -> int:
+def load_batch(folder: Path) -> Dataset:
+    """A data set for a batch run: a bad line or a missing image fails that pair, not the
+    batch (files are checked when the pair runs; malformed lines come back as rejected)."""
     try:
-        # A bad line or a missing image fails that pair, not the batch: files are checked
-        # when the pair runs, malformed lines come back as rejected records.
-        dataset = load_dataset(args.data, check_files=False, skip_invalid=True)
+        return load_dataset(folder, check_files=False, skip_invalid=True)
     except DatasetFormatError as e:
         raise CommandError(str(e)) from e
-    pairs = dataset.pairs[: args.limit] if args.limit else dataset.pairs
-    agent = build_agent(args)
-    traces = args.out / "traces"
+
+
+def run_batch(
+    run: Callable[[ImagePair, Path], AgentResult],
+    dataset: Dataset,
+    pairs: Sequence[ImagePair],
+    out: Path,
+    quiet: bool = False,
+) -> list[AgentResult]:
+    """Run ``run(pair, trace_path)`` on every pair, writing ``out/results.jsonl`` as it goes
+    and traces to ``out/traces``; rejected lines and pairs that raise become failed results."""
+    traces = out / "traces"
     traces.mkdir(parents=True, exist_ok=True)
-    results: list[AgentResult] = [
+    results = [
         AgentResult(
             pair_id=r.pair_id or f"line {r.line}",
             status="failed",
@@ -121,14 +131,13 @@ def run_dataset(args: argparse.Namespace) -> int:
         )
         for r in dataset.rejected
     ]
-    start = time.perf_counter()
-    with (args.out / "results.jsonl").open("w", encoding="utf-8") as handle:
+    with (out / "results.jsonl").open("w", encoding="utf-8") as handle:
         for result in results:
             handle.write(result.model_dump_json() + "\n")
-        for pair in tqdm(pairs, unit="pair", disable=args.quiet, dynamic_ncols=True):
+        for pair in tqdm(pairs, unit="pair", disable=quiet, dynamic_ncols=True):
             trace = traces / f"{_safe_name(pair.pair_id)}.jsonl"
             try:
-                result = agent.run(pair, trace_path=trace)
+                result = run(pair, trace)
             except Exception as e:  # one pair's fault must not end the batch
                 log.exception("pair_crashed", pair_id=pair.pair_id)
                 result = AgentResult.failure(
@@ -137,20 +146,34 @@ def run_dataset(args: argparse.Namespace) -> int:
             results.append(result)
             handle.write(result.model_dump_json() + "\n")
             handle.flush()
-    table = summary_table(results)
+    return results
+
+
+def write_summary(out: Path, header: Sequence[str], results: list[AgentResult]) -> None:
+    """``out/summary.md`` (also printed): the header lines, the result table, failed pairs."""
+    report = [*header, "", summary_table(results), ""]
     failures = [r for r in results if r.status != "ok"]
-    report = [
-        f"# PoseAgent run on `{dataset.name}`",
-        "",
-        f"{len(results)} pairs in {time.perf_counter() - start:.1f} s; traces in `{traces}`.",
-        "",
-        table,
-        "",
-    ]
     if failures:
         report += ["Failed pairs:", ""] + [f"- `{r.pair_id}`: {r.reason}" for r in failures]
-    (args.out / "summary.md").write_text("\n".join(report) + "\n", encoding="utf-8")
+    (out / "summary.md").write_text("\n".join(report) + "\n", encoding="utf-8")
     print("\n".join(report))
+
+
+def run_dataset(args: argparse.Namespace) -> int:
+    dataset = load_batch(args.data)
+    pairs = dataset.pairs[: args.limit] if args.limit else dataset.pairs
+    agent = build_agent(args)
+    start = time.perf_counter()
+    results = run_batch(
+        lambda pair, trace: agent.run(pair, trace_path=trace), dataset, pairs, args.out, args.quiet
+    )
+    header = [
+        f"# PoseAgent run on `{dataset.name}`",
+        "",
+        f"{len(results)} pairs in {time.perf_counter() - start:.1f} s; "
+        f"traces in `{args.out / 'traces'}`.",
+    ]
+    write_summary(args.out, header, results)
     return 0
 
 
