@@ -12,6 +12,7 @@ from poseagent.errors import CommandError
 def run(args: argparse.Namespace) -> int:
     from poseagent.evaluation.report import write_report
     from poseagent.ranking.data import TableError
+    from poseagent.verification.replay import REPLAY_DIR, ReplayUnavailableError
 
     if not args.predictions.is_file():
         raise CommandError(
@@ -19,9 +20,20 @@ def run(args: argparse.Namespace) -> int:
             "`poseagent verify eval --tables ... --out ...` first"
         )
     policy = FallbackConfig(K=args.K, tau_R=args.tau_r, tau_t=args.tau_t)
+    replay = args.replay
+    if replay is None and not args.no_replay:
+        beside = args.predictions.parent / REPLAY_DIR
+        replay = beside if (beside / "replay.json").is_file() else None
     try:
-        path = write_report(args.tables, args.predictions, args.out, policy, args.folds)
-    except (TableError, ValueError) as e:
+        path = write_report(
+            args.tables,
+            args.predictions,
+            args.out,
+            policy,
+            args.folds,
+            None if args.no_replay else replay,
+        )
+    except (TableError, ValueError, ReplayUnavailableError, KeyError) as e:
         raise CommandError(str(e)) from e
     print(path.read_text(encoding="utf-8"))
     print(f"report written to {path}")
@@ -36,6 +48,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         type=Path,
         default=Path("runs/verify_eval/predictions.csv"),
         help="out-of-fold verifier predictions (from `poseagent verify eval`)",
+    )
+    parser.add_argument(
+        "--replay",
+        type=Path,
+        help="geometric verifier replay folder: the policy sees each step's prediction made "
+        "with only the candidates executed before it, as in the agent (default: the "
+        "geometric_replay folder beside --predictions, when there is one)",
+    )
+    parser.add_argument(
+        "--no-replay",
+        action="store_true",
+        help="use one prediction per candidate (made with all candidates known) in the loop",
     )
     parser.add_argument("--out", type=Path, default=Path("runs/eval"))
     parser.add_argument("--folds", type=int, default=5, help="scene-grouped folds")

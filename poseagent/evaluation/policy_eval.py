@@ -10,13 +10,39 @@ a sweep over K and thresholds costs no estimator run.
 from __future__ import annotations
 
 import itertools
-from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from policies.fallback import FallbackConfig, VerifiedCandidate, decide
 from tools.core.metrics import pose_auc
+
+StepPredictor = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+"""``(pair rows (P,), routes (P, N)) → (ê_R, ê_t)``, each (P, N): the verifier's prediction of
+the candidate at each step of the route, given the candidates executed before it."""
+
+
+class MemoStepPredictor:
+    """A :data:`StepPredictor` that computes each (pair, route) once: a policy sweep replays
+    the same routes under many thresholds."""
+
+    def __init__(self, predict: StepPredictor) -> None:
+        self._predict = predict
+        self._cache: dict[tuple[int, bytes], tuple[np.ndarray, np.ndarray]] = {}
+
+    def __call__(self, rows: np.ndarray, routes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        keys = [(int(r), routes[i].tobytes()) for i, r in enumerate(rows)]
+        missing = [i for i, key in enumerate(keys) if key not in self._cache]
+        if missing:
+            pred_R, pred_t = self._predict(rows[missing], routes[missing])
+            for j, i in enumerate(missing):
+                self._cache[keys[i]] = (pred_R[j], pred_t[j])
+        shape = routes.shape
+        out_R, out_t = np.empty(shape), np.empty(shape)
+        for i, key in enumerate(keys):
+            out_R[i], out_t[i] = self._cache[key]
+        return out_R, out_t
 
 
 @dataclass(frozen=True)
@@ -24,7 +50,11 @@ class PolicyInputs:
     """(P, N) arrays over pairs × estimators (estimator order fixed by ``estimators``).
 
     ``errors``: true max(e_R, e_t), 180 for failures; ``ok``: the estimator returned a pose;
-    ``pred_R``/``pred_t``: verifier predictions (degrees); ``seconds``: estimator wall time.
+    ``pred_R``/``pred_t``: verifier predictions (degrees) with every other candidate of the
+    pair known (what Verifier-only selection sees); ``seconds``: estimator wall time.
+    ``step_predictor``: when set, the policy replay asks it for each route step's prediction
+    given only the candidates executed before (a verifier that reads its peers); ``rows``: the
+    pairs' indices in the predictor's numbering (kept through :meth:`take`).
     """
 
     estimators: list[str]
@@ -33,9 +63,12 @@ class PolicyInputs:
     pred_R: np.ndarray
     pred_t: np.ndarray
     seconds: np.ndarray
+    step_predictor: StepPredictor | None = field(default=None, compare=False)
+    rows: np.ndarray | None = None
 
     def take(self, rows: np.ndarray) -> PolicyInputs:
         """The same inputs restricted to the pairs ``rows`` (indices or a boolean mask)."""
+        own = np.arange(len(self.errors)) if self.rows is None else self.rows
         return PolicyInputs(
             self.estimators,
             self.errors[rows],
@@ -43,7 +76,17 @@ class PolicyInputs:
             self.pred_R[rows],
             self.pred_t[rows],
             self.seconds[rows],
+            self.step_predictor,
+            own[rows],
         )
+
+    def route_predictions(self, routes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(P, N) predictions of the candidate at each step of ``routes``."""
+        if self.step_predictor is None:
+            index = np.arange(len(routes))[:, None]
+            return self.pred_R[index, routes], self.pred_t[index, routes]
+        rows = np.arange(len(self.errors)) if self.rows is None else self.rows
+        return self.step_predictor(rows, routes)
 
 
 @dataclass(frozen=True)
@@ -61,6 +104,7 @@ def run_policy(inputs: PolicyInputs, routes: np.ndarray, config: FallbackConfig)
     errors = np.empty(n_pairs)
     executed = np.empty(n_pairs, dtype=np.int64)
     seconds = np.empty(n_pairs)
+    step_R, step_t = inputs.route_predictions(routes)
     for p in range(n_pairs):
         verified: list[VerifiedCandidate] = []
         for step, e in enumerate(routes[p], start=1):
@@ -68,8 +112,8 @@ def run_policy(inputs: PolicyInputs, routes: np.ndarray, config: FallbackConfig)
                 VerifiedCandidate(
                     estimator=inputs.estimators[e],
                     ok=bool(inputs.ok[p, e]),
-                    e_R_hat=float(inputs.pred_R[p, e]),
-                    e_t_hat=float(inputs.pred_t[p, e]),
+                    e_R_hat=float(step_R[p, step - 1]),
+                    e_t_hat=float(step_t[p, step - 1]),
                 )
             )
             decision = decide(verified, config, remaining=n_est - step)

@@ -19,6 +19,7 @@ from poseagent.evaluation.policy_eval import (
     MAX_MEAN_EXECUTED,
     TAU_R_GRID,
     TAU_T_GRID,
+    MemoStepPredictor,
     PolicyInputs,
     StrategyOutcome,
     choose_policy,
@@ -36,6 +37,7 @@ from poseagent.ranking.metrics import routes_from_scores
 from poseagent.ranking.train import RankerConfig
 from poseagent.tables.builder import read_table
 from poseagent.traces.tables import load_predictions
+from poseagent.verification.replay import GeometricReplay
 from tools.core.metrics import pose_auc
 
 THRESHOLDS = (5.0, 10.0, 20.0)
@@ -70,8 +72,14 @@ def _profile_seconds(root: Path, sets: Sequence[str]) -> dict[str, float]:
     return lookup
 
 
-def build_inputs(tables: Path, predictions_csv: Path, n_folds: int = 5) -> dict[str, Any]:
-    """Everything the report needs, restricted to fully covered pairs."""
+def build_inputs(
+    tables: Path, predictions_csv: Path, n_folds: int = 5, replay: Path | None = None
+) -> dict[str, Any]:
+    """Everything the report needs, restricted to fully covered pairs.
+
+    ``replay``: a ``poseagent verify eval`` geometric replay folder; with it the policy sees
+    each route step's prediction made with only the candidates executed before it (as in the
+    agent), without it the one made with all the pair's other candidates."""
     data, coverage = load_tables(tables)
     folds = scene_folds(data.scene_keys, n_folds)
     scores = out_of_fold_scores(data, folds, RankerConfig())
@@ -85,8 +93,22 @@ def build_inputs(tables: Path, predictions_csv: Path, n_folds: int = 5) -> dict[
     seconds = np.array(
         [[status.get((k, e), (False, 0.0))[1] for e in data.estimators] for k in keys]
     )
-    keep = np.flatnonzero(have.all(axis=1))
+    # A failed candidate has no prediction and needs none (the policy never accepts it);
+    # requiring one would drop exactly the hard pairs where some estimator fails.
+    keep = np.flatnonzero((have | ~ok).all(axis=1))
     profile_s = _profile_seconds(tables, data.dataset_names)
+    step_predictor = None
+    if replay is not None:
+        geometric = GeometricReplay.load(replay)
+        kept_keys = [keys[i] for i in keep]
+        kept_ok = ok[keep]
+
+        def predict(rows: np.ndarray, routes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            return geometric.route_predictions(
+                [kept_keys[i] for i in rows], data.estimators, routes, kept_ok[rows]
+            )
+
+        step_predictor = MemoStepPredictor(predict)
     inputs = PolicyInputs(
         list(data.estimators),
         data.errors[keep],
@@ -94,6 +116,7 @@ def build_inputs(tables: Path, predictions_csv: Path, n_folds: int = 5) -> dict[
         pred_R[keep],
         pred_t[keep],
         seconds[keep],
+        step_predictor,
     )
     return {
         "inputs": inputs,
@@ -104,6 +127,7 @@ def build_inputs(tables: Path, predictions_csv: Path, n_folds: int = 5) -> dict[
         "profile_seconds": np.array([profile_s.get(keys[i], np.nan) for i in keep]),
         "coverage": coverage,
         "scored": int(keep.size),
+        "replay": replay,
         "usable": data.n_pairs,
     }
 
@@ -140,7 +164,7 @@ def render(result: dict[str, Any], policy: FallbackConfig, out_dir: Path) -> str
     learned, fixed, datasets = result["learned"], result["fixed"], result["datasets"]
     if result["scored"] == 0:
         raise ValueError(
-            "no pair has candidates, a profile and verifier predictions for every "
+            "no pair has candidates, a profile and verifier predictions for every working "
             "estimator: build the tables and run `poseagent verify eval` first"
         )
     sets = sorted(set(datasets.tolist()))
@@ -152,6 +176,8 @@ def render(result: dict[str, Any], policy: FallbackConfig, out_dir: Path) -> str
         f"Policy: K={policy.K}, tau_R={policy.tau_R}°, tau_t={policy.tau_t}°. "
         f"Pairs scored: {result['scored']} of {result['usable']} with complete tables "
         "(scene-disjoint out-of-fold ranker and verifier).",
+        "",
+        _replay_note(result.get("replay")),
         "",
         "## Main table (AUC@5 / @10 / @20; best standalone in bold)",
         "",
@@ -415,10 +441,29 @@ def _figures(
     ]
 
 
+def _replay_note(replay: Path | None) -> str:
+    if replay is not None:
+        return (
+            "Verifier in the loop: each route step is predicted with only the candidates "
+            f"executed before it as peers, as in the agent (replay from `{replay}`). "
+            "Verifier-only uses the predictions made with all candidates known."
+        )
+    return (
+        "Verifier in the loop: one prediction per candidate, made with all the pair's other "
+        "candidates known (no step replay given). For a verifier that reads its peers this "
+        "is optimistic about the policy; pass `--replay` for the agent's view."
+    )
+
+
 def write_report(
-    tables: Path, predictions_csv: Path, out_dir: Path, policy: FallbackConfig, n_folds: int = 5
+    tables: Path,
+    predictions_csv: Path,
+    out_dir: Path,
+    policy: FallbackConfig,
+    n_folds: int = 5,
+    replay: Path | None = None,
 ) -> Path:
-    result = build_inputs(tables, predictions_csv, n_folds)
+    result = build_inputs(tables, predictions_csv, n_folds, replay)
     text = render(result, policy, out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / "report.md"

@@ -12,7 +12,9 @@ folds, so no model ever saw the scene it scores. Per set and pooled:
 - a calibration plot of predicted vs true errors.
 
 Outputs in the report folder: ``report.json``, ``report.md``, ``predictions.csv`` (one row per
-candidate with fold, true and predicted errors) and ``calibration_<verifier>.png``.
+candidate with fold, true and predicted errors), ``calibration_<verifier>.png`` and, for the
+geometric verifier, ``geometric_replay/`` (the fold models and candidate features with which
+``poseagent eval`` replays the verifier step by step, see :mod:`poseagent.verification.replay`).
 """
 
 from __future__ import annotations
@@ -42,8 +44,10 @@ from poseagent.verification.geometric_training import (
     fit_geometric,
 )
 from poseagent.verification.pair_cache import PairCache
+from poseagent.verification.replay import REPLAY_DIR, save_replay
 from tools.core.dataset import Dataset
 from tools.core.metrics import FAILURE_ERROR_DEG, summarize_errors
+from tools.verifiers.geometric import GeometricModel
 
 
 @dataclass(frozen=True)
@@ -90,6 +94,30 @@ class CandidatePrediction:
     predicted: dict[str, tuple[float, float]] = field(default_factory=dict)
 
 
+@dataclass
+class GeometricFolds:
+    """Out-of-fold geometric predictions and what a step-by-step replay needs."""
+
+    predictions: dict[tuple[str, int], tuple[float, float]]
+    """(pair key, index among the pair's working table rows) → (ê_R, ê_t), all peers known."""
+    models: dict[int, GeometricModel]
+    test_set: FeatureSet
+    folds: np.ndarray
+    poses: list[tuple[np.ndarray, np.ndarray]]
+
+    def save_replay(self, out: Path) -> None:
+        save_replay(
+            out,
+            self.models,
+            self.test_set.pair_keys.tolist(),
+            self.test_set.estimators.tolist(),
+            self.folds.tolist(),
+            self.test_set.X,
+            np.array([R for R, _ in self.poses]).reshape(-1, 3, 3),
+            np.array([t for _, t in self.poses]).reshape(-1, 3),
+        )
+
+
 def _geometric_predictions(
     data: VerifierData,
     fold_of: dict[str, int],
@@ -97,15 +125,19 @@ def _geometric_predictions(
     pair_cache: PairCache,
     config: GeometricTrainConfig,
     progress: bool,
-) -> dict[tuple[str, int], tuple[float, float]]:
-    """(pair key, index among the pair's working table rows) → (ê_R, ê_t) from fold models.
+) -> GeometricFolds:
+    """Fold models' predictions of every working table candidate.
 
     Models train on table + augmented candidates (peers: random subsets, as in a run); the
     evaluated rows are the table candidates with every other candidate of the pair as peers.
     """
     candidates = training_candidates(data, sorted(data.pairs), config.augment(), config.seed)
     features, _ = build_features(data, candidates, pair_cache, progress=progress)
-    test_set, _ = build_features(data, evaluation_candidates(data, sorted(data.table)), pair_cache)
+    evaluated = evaluation_candidates(data, sorted(data.table))
+    test_set, missing = build_features(data, evaluated, pair_cache)
+    without_evidence = set(missing)
+    poses = [(c.R, c.t) for c in evaluated if c.pair_key not in without_evidence]
+    assert len(poses) == len(test_set.X)  # build_features keeps the candidates' order
     train_folds = np.array([fold_of[key] for key in features.pair_keys])
     test_folds = np.array([fold_of[key] for key in test_set.pair_keys], dtype=int)
     # Rows of one pair keep the table's order (evaluation_candidates emits them in it).
@@ -115,15 +147,17 @@ def _geometric_predictions(
         index_in_pair[i] = counter.get(key, 0)
         counter[key] = int(index_in_pair[i]) + 1
     out: dict[tuple[str, int], tuple[float, float]] = {}
+    models = {}
     for fold in range(folds):
         test = test_folds == fold
         if not test.any():
             continue
         model = fit_geometric(_rows(features, train_folds != fold), config)
+        models[fold] = model
         e_R, e_t = model.predict(test_set.X[test])
         for row, r, t in zip(np.flatnonzero(test), e_R, e_t, strict=True):
             out[(str(test_set.pair_keys[row]), int(index_in_pair[row]))] = (float(r), float(t))
-    return out
+    return GeometricFolds(out, models, test_set, test_folds, poses)
 
 
 def _rows(features: FeatureSet, mask: np.ndarray) -> FeatureSet:
@@ -361,11 +395,13 @@ def run_evaluation(
     fold_of = {key: assignment[data.pairs[key].group] for key in data.pairs}
 
     maps: dict[str, dict[tuple[str, int], tuple[float, float]]] = {}
+    geometric_folds = None
     for verifier in config.verifiers:
         if verifier == "geometric":
-            maps[verifier] = _geometric_predictions(
+            geometric_folds = _geometric_predictions(
                 data, fold_of, config.folds, pair_cache, config.geometric, progress
             )
+            maps[verifier] = geometric_folds.predictions
         elif verifier == "pvn":
             maps[verifier] = _pvn_predictions(
                 data, fold_of, config.folds, pair_cache, config, progress
@@ -468,6 +504,8 @@ def run_evaluation(
                         *[x for v in config.verifiers for x in c.predicted.get(v, (None, None))],
                     ]
                 )
+    if geometric_folds is not None:
+        geometric_folds.save_replay(out / REPLAY_DIR)
     for verifier in config.verifiers if plot else ():
         plot_calibration(
             [c for cs in scored.values() for c in cs], verifier, out / f"calibration_{verifier}.png"

@@ -112,7 +112,7 @@ def build_features(
             missing.append(key)
             continue
         for c in by_pair[key]:
-            rows.append(candidate_features(prepared, c.R, c.t, c.signals))
+            rows.append(candidate_features(prepared, c.R, c.t, c.signals, c.peers))
             e_R.append(c.e_R)
             e_t.append(c.e_t)
             kinds.append(c.kind)

@@ -2,6 +2,7 @@ import numpy as np
 
 from policies.fallback import FallbackConfig
 from poseagent.evaluation.policy_eval import (
+    MemoStepPredictor,
     PolicyInputs,
     choose_policy,
     fixed_choice,
@@ -105,3 +106,40 @@ def test_nested_selection_scores_each_fold_with_the_other_folds_choice() -> None
         held_out = folds == fold
         expected = run_policy(inputs.take(held_out), routes[held_out], config)
         np.testing.assert_array_equal(nested.errors[held_out], expected.errors)
+
+
+def test_the_loop_uses_step_predictions_when_a_predictor_is_given() -> None:
+    """A peer-reading verifier judges step k with only steps < k run: the replay must ask
+    for those predictions, not reuse the all-candidates-known ones (which Verifier-only
+    keeps using)."""
+    calls: list[tuple[list[int], list[list[int]]]] = []
+
+    def predictor(rows: np.ndarray, routes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        calls.append((rows.tolist(), routes.tolist()))
+        # Alone, every rank-1 looks bad; later steps look good.
+        step_R = np.where(np.arange(routes.shape[1]) == 0, 9.0, 0.1)
+        return np.tile(step_R, (len(rows), 1)), np.tile(step_R, (len(rows), 1))
+
+    memo = MemoStepPredictor(predictor)
+    inputs = PolicyInputs(
+        INPUTS.estimators,
+        INPUTS.errors,
+        INPUTS.ok,
+        INPUTS.pred_R,
+        INPUTS.pred_t,
+        INPUTS.seconds,
+        memo,
+    )
+    config = FallbackConfig(tau_R=0.5, tau_t=6.0, K=2)
+    outcome = run_policy(inputs, ROUTES, config)
+    # Static predictions accept pair 0's rank-1; step predictions reject it and take b.
+    assert run_policy(INPUTS, ROUTES, config).errors.tolist() == [1.0, 2.0]
+    assert outcome.errors.tolist() == [8.0, 2.0]
+    assert outcome.executed.tolist() == [2, 2]
+    assert verifier_only(inputs).errors.tolist() == verifier_only(INPUTS).errors.tolist()
+    # A subset keeps the predictor's pair numbering; the memo answers repeats.
+    second = inputs.take(np.array([1]))
+    assert second.rows is not None and second.rows.tolist() == [1]
+    run_policy(second, ROUTES[1:], config)
+    run_policy(inputs, ROUTES, FallbackConfig(tau_R=1.0, tau_t=6.0, K=2))
+    assert calls == [([0, 1], ROUTES.tolist())]

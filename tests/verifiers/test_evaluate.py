@@ -2,23 +2,37 @@
 
 from __future__ import annotations
 
+import csv
 import json
 from pathlib import Path
 
 import _verifier_scenes as scenes
 import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
 import pytest
 
+from poseagent.cli import main
+from poseagent.ranking.data import PROFILES_FILE
 from poseagent.tables.builder import write_table
 from poseagent.tables.candidates import CANDIDATE_SCHEMA, candidate_row
+from poseagent.tables.profiles import PROFILE_SCHEMA
 from poseagent.verification.augment import perturb_direction, perturb_rotation
+from poseagent.verification.dataset import (
+    evaluation_candidates,
+    load_verifier_data,
+    training_candidates,
+)
 from poseagent.verification.evaluate import EvalConfig, grouped_folds, run_evaluation
-from poseagent.verification.geometric_training import GeometricTrainConfig
+from poseagent.verification.geometric_training import GeometricTrainConfig, build_features
 from poseagent.verification.pair_cache import PairCache
+from poseagent.verification.replay import REPLAY_DIR, GeometricReplay
 from tools.core.candidate import PoseCandidate
 from tools.core.dataset import Dataset
 from tools.core.pair import ImagePair
 from tools.core.pose import RelativePose
+from tools.profilers.schema import FEATURE_SCHEMA_VERSION
+from tools.verifiers.features import FEATURE_NAMES
 
 
 def test_grouped_folds_keep_groups_whole_and_balance_them() -> None:
@@ -110,6 +124,106 @@ def test_evaluation_reports_every_set_and_beats_inlier_counting(tmp_path: Path) 
     assert "| verifier_only[geometric] |" in markdown
     lines = (out / "predictions.csv").read_text().splitlines()
     assert len(lines) == 1 + 36  # every candidate, failures included
+
+
+def test_training_and_evaluation_features_see_each_candidates_peers(tmp_path: Path) -> None:
+    """The peer features are computed from the peers each candidate was drawn with: in
+    evaluation every other working candidate of the pair, in training a random subset."""
+    tables, cache_root = tmp_path / "tables", tmp_path / "cache"
+    datasets = _synthetic_sets(tables, cache_root)
+    data = load_verifier_data(datasets, tables)
+    pair_cache = PairCache(cache_root)
+    peers_n = FEATURE_NAMES.index("peers_n")
+    evaluated, _ = build_features(data, evaluation_candidates(data, sorted(data.table)), pair_cache)
+    assert np.all(evaluated.X[:, peers_n] == 1.0)  # two working candidates per pair
+    assert np.isfinite(evaluated.X[:, FEATURE_NAMES.index("peers_min_dmax_deg")]).all()
+    candidates = training_candidates(data, sorted(data.table), seed=0)
+    trained, _ = build_features(data, candidates, pair_cache)
+    by_pair: dict[str, list[float]] = {}
+    for c in candidates:
+        by_pair.setdefault(c.pair_key, []).append(float(len(c.peers)))
+    expected = [n for key in sorted(by_pair) for n in by_pair[key]]
+    assert trained.X[:, peers_n].tolist() == expected
+    assert len(set(expected)) > 1
+
+
+def test_replay_predicts_each_route_step_with_only_the_earlier_candidates(tmp_path: Path) -> None:
+    tables, cache_root, out = tmp_path / "tables", tmp_path / "cache", tmp_path / "report"
+    datasets = _synthetic_sets(tables, cache_root)
+    config = EvalConfig(
+        folds=3, geometric=GeometricTrainConfig(n_estimators=40, max_depth=4, synthetic_per_pair=20)
+    )
+    run_evaluation(datasets, tables, cache_root, out, config, progress=False, plot=False)
+    replay = GeometricReplay.load(out / REPLAY_DIR)
+    with (out / "predictions.csv").open(newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    static = {
+        (r["pair"], r["estimator"]): (float(r["geometric_e_R_hat"]), float(r["geometric_e_t_hat"]))
+        for r in rows
+        if r["geometric_e_R_hat"]
+    }
+    keys = sorted({r["pair"] for r in rows})
+    estimators = ["akaze", "orb_teblid", "sift"]
+    ok = np.array([[False, True, True]] * len(keys))
+    forward = np.array([[0, 1, 2]] * len(keys))
+    pred_R, pred_t = replay.route_predictions(keys, estimators, forward, ok)
+    assert np.isinf(pred_R[:, 0]).all()  # akaze failed: never a prediction
+    # The last working step knows every other candidate: the all-peers prediction.
+    assert np.allclose(pred_R[:, 2], [static[(k, "sift")][0] for k in keys])
+    assert np.allclose(pred_t[:, 2], [static[(k, "sift")][1] for k in keys])
+    # orb_teblid first runs alone: peers_n = 0 in its features, unlike the all-peers row.
+    alone_R, _ = replay.route_predictions(keys, estimators, forward[:, [1, 2, 0]], ok)
+    assert np.allclose(alone_R[:, 0], pred_R[:, 1])
+    backward_R, _ = replay.route_predictions(keys, estimators, forward[:, [2, 1, 0]], ok)
+    assert np.allclose(backward_R[:, 1], [static[(k, "orb_teblid")][0] for k in keys])
+    assert not np.allclose(backward_R[:, 1], alone_R[:, 0])
+    with pytest.raises(KeyError, match="no verifier replay row"):
+        replay.route_predictions(["set_a/nope"], estimators, forward[:1], ok[:1])
+
+
+def _write_profiles(tables: Path, datasets: list[Dataset]) -> None:
+    """Profile tables (no features measured) so the ranker side of ``poseagent eval`` runs."""
+    for dataset in datasets:
+        rows = [
+            {
+                "dataset": dataset.name,
+                "scene": pair.scene,
+                "pair_id": pair.pair_id,
+                "schema_version": FEATURE_SCHEMA_VERSION,
+                "tool_status": json.dumps({}),
+                "reasons": json.dumps({}),
+            }
+            for pair in dataset.pairs
+        ]
+        pq.write_table(
+            pa.Table.from_pylist(rows, schema=PROFILE_SCHEMA), tables / dataset.name / PROFILES_FILE
+        )
+
+
+def test_poseagent_eval_replays_the_verifier_it_finds_beside_the_predictions(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    tables, cache_root, out = tmp_path / "tables", tmp_path / "cache", tmp_path / "report"
+    datasets = _synthetic_sets(tables, cache_root)
+    _write_profiles(tables, datasets)
+    config = EvalConfig(
+        folds=3, geometric=GeometricTrainConfig(n_estimators=40, max_depth=4, synthetic_per_pair=20)
+    )
+    run_evaluation(datasets, tables, cache_root, out, config, progress=False, plot=False)
+    predictions = str(out / "predictions.csv")
+    common = ["eval", "--tables", str(tables), "--predictions", predictions, "--folds", "3"]
+    assert main([*common, "--out", str(tmp_path / "eval")]) == 0
+    replayed = (tmp_path / "eval" / "report.md").read_text()
+    assert "as in the agent (replay from" in replayed
+    # Every pair has a failed akaze row, which has no prediction and needs none.
+    assert "Pairs scored: 12 of 12" in replayed
+    assert main([*common, "--out", str(tmp_path / "static"), "--no-replay"]) == 0
+    static = (tmp_path / "static" / "report.md").read_text()
+    assert "no step replay given" in static
+    (out / REPLAY_DIR / "replay.json").write_text(json.dumps({"format": "other"}))
+    capsys.readouterr()
+    assert main([*common, "--out", str(tmp_path / "bad")]) == 2
+    assert "expected poseagent-geometric-replay/1" in capsys.readouterr().err
 
 
 def test_evaluation_needs_tables(tmp_path: Path) -> None:

@@ -32,6 +32,7 @@ from tools.verifiers.features import (
     PreparedEvidence,
     candidate_features,
     peer_features,
+    with_peers,
 )
 from tools.verifiers.geometric import (
     PEERS_CACHE_KEY,
@@ -117,6 +118,18 @@ def test_peer_features_measure_agreement_with_other_candidates() -> None:
     assert values["peers_min_dmax_deg"] == pytest.approx(1.0, abs=1e-6)
     assert values["peers_median_dR_deg"] == pytest.approx(3.0, abs=1e-6)
     assert np.isnan(peer_features(R, t, [])["peers_median_dmax_deg"])
+
+
+def test_with_peers_recomputes_only_the_peer_columns() -> None:
+    scene, prepared = _prepared(3)
+    rng = np.random.default_rng(1)
+    t = scene.t * 3.0  # any scale: only the direction counts
+    peers = [(perturb_rotation(scene.R, 2.0, rng), perturb_direction(scene.t, 5.0, rng))]
+    alone = candidate_features(prepared, scene.R, t, SIGNALS)
+    with_one = candidate_features(prepared, scene.R, t, SIGNALS, peers)
+    assert np.array_equal(with_peers(alone, scene.R, t, peers), with_one, equal_nan=True)
+    assert np.array_equal(with_peers(with_one, scene.R, t, []), alone, equal_nan=True)
+    assert not np.array_equal(alone, with_one, equal_nan=True)
 
 
 def test_model_round_trips_and_rejects_foreign_files(

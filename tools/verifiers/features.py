@@ -147,6 +147,9 @@ FEATURE_NAMES: tuple[str, ...] = (
 )
 """Column order of :func:`candidate_features` (and of the shipped model)."""
 
+PEER_COLUMNS: tuple[int, ...] = tuple(FEATURE_NAMES.index(name) for name in PEER_FEATURES)
+"""Where :data:`PEER_FEATURES` sit in a feature vector (see :func:`with_peers`)."""
+
 
 @dataclass(frozen=True)
 class PreparedMatches:
@@ -284,6 +287,23 @@ def peer_features(R: np.ndarray, t: np.ndarray, peers: Sequence[Pose]) -> dict[s
         peers_min_dmax_deg=float(np.min(dmax)),
     )
     return values
+
+
+def with_peers(
+    features: np.ndarray, R: np.ndarray, t: np.ndarray, peers: Sequence[Pose]
+) -> np.ndarray:
+    """A copy of a candidate's ``features`` with the peer columns recomputed for ``peers``.
+
+    Only the peer features depend on the other candidates, and they are cheap; replaying a
+    route step by step (each candidate seeing the candidates executed before it) needs the
+    expensive evidence features once per candidate, not once per step.
+    """
+    t = np.asarray(t, dtype=np.float64).reshape(3)
+    norm = float(np.linalg.norm(t))
+    values = peer_features(np.asarray(R, dtype=np.float64), t / norm if norm > 1e-12 else t, peers)
+    out = np.array(features, dtype=np.float64, copy=True)
+    out[list(PEER_COLUMNS)] = [values[name] for name in PEER_FEATURES]
+    return out
 
 
 def candidate_features(
