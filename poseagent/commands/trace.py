@@ -225,7 +225,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--tau-t", type=float, help="another translation threshold (degrees)")
     p.add_argument("--candidates", type=Path, help="candidate table for calls not in the trace")
     p.add_argument("--profiles", type=Path, help="profile table for profile_pair calls")
-    p.add_argument("--predictions", type=Path, help="verifier predictions (csv/parquet/jsonl)")
+    p.add_argument(
+        "--predictions",
+        type=Path,
+        help="verifier predictions (csv/parquet/jsonl); `verify eval` predictions were made "
+        "with all the pair's candidates known, so for the geometric verifier prefer "
+        "--verifier geometric, which sees only the candidates run before, as in the agent",
+    )
     p.add_argument(
         "--verifier", help="run this verifier for tabled candidates without a stored prediction"
     )
