@@ -26,17 +26,18 @@ DecisionKind = Literal["accept", "continue", "fallback"]
 
 class FallbackConfig(BaseModel):
     """Thresholds and budget. The paper used K=4, 0.5°, 6°; these defaults are the point of
-    ``poseagent eval``'s grid with the best AUC@5 at most 2 estimators a pair on average, chosen
-    on the out-of-fold predictions of the committed tables (1,035 pairs; BENCHMARKS.md)."""
+    ``poseagent eval``'s grid with the best AUC@5 at most 2 estimators a pair on average,
+    chosen on the out-of-fold predictions of the committed tables (all 1,807 pairs, the
+    verifier replayed step by step as in the agent; BENCHMARKS.md)."""
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
     # Maximum predicted rotation error (degrees) for a candidate to be accepted.
     tau_R: float = Field(5.0, gt=0)
     # Maximum predicted translation-direction error (degrees) for a candidate to be accepted.
-    tau_t: float = Field(10.0, gt=0)
+    tau_t: float = Field(4.0, gt=0)
     # Most estimators run on one pair (the budget), rank-1 included.
-    K: int = Field(3, ge=1)
+    K: int = Field(5, ge=1)
 
 
 class VerifiedCandidate(BaseModel):
