@@ -20,20 +20,16 @@ def run(args: argparse.Namespace) -> int:
             "`poseagent verify eval --tables ... --out ...` first"
         )
     policy = FallbackConfig(K=args.K, tau_R=args.tau_r, tau_t=args.tau_t)
-    replay = args.replay
-    if replay is None and not args.no_replay:
-        beside = args.predictions.parent / REPLAY_DIR
+    beside = args.predictions.parent / REPLAY_DIR
+    if args.no_replay:
+        replay = None
+    elif args.replay is not None:
+        replay = args.replay
+    else:
         replay = beside if (beside / "replay.json").is_file() else None
     try:
-        path = write_report(
-            args.tables,
-            args.predictions,
-            args.out,
-            policy,
-            args.folds,
-            None if args.no_replay else replay,
-        )
-    except (TableError, ValueError, ReplayUnavailableError, KeyError) as e:
+        path = write_report(args.tables, args.predictions, args.out, policy, args.folds, replay)
+    except (TableError, ValueError, ReplayUnavailableError) as e:
         raise CommandError(str(e)) from e
     print(path.read_text(encoding="utf-8"))
     print(f"report written to {path}")

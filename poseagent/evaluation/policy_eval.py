@@ -66,9 +66,13 @@ class PolicyInputs:
     step_predictor: StepPredictor | None = field(default=None, compare=False)
     rows: np.ndarray | None = None
 
+    @property
+    def pair_rows(self) -> np.ndarray:
+        """The pairs' indices in the step predictor's numbering."""
+        return np.arange(len(self.errors)) if self.rows is None else self.rows
+
     def take(self, rows: np.ndarray) -> PolicyInputs:
         """The same inputs restricted to the pairs ``rows`` (indices or a boolean mask)."""
-        own = np.arange(len(self.errors)) if self.rows is None else self.rows
         return PolicyInputs(
             self.estimators,
             self.errors[rows],
@@ -77,7 +81,7 @@ class PolicyInputs:
             self.pred_t[rows],
             self.seconds[rows],
             self.step_predictor,
-            own[rows],
+            self.pair_rows[rows],
         )
 
     def route_predictions(self, routes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -85,8 +89,7 @@ class PolicyInputs:
         if self.step_predictor is None:
             index = np.arange(len(routes))[:, None]
             return self.pred_R[index, routes], self.pred_t[index, routes]
-        rows = np.arange(len(self.errors)) if self.rows is None else self.rows
-        return self.step_predictor(rows, routes)
+        return self.step_predictor(self.pair_rows, routes)
 
 
 @dataclass(frozen=True)

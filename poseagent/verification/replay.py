@@ -35,6 +35,14 @@ class ReplayUnavailableError(RuntimeError):
     """A replay folder is missing, of another format or of another feature set."""
 
 
+class ReplayRowMissingError(ReplayUnavailableError, KeyError):
+    """A candidate has no replay row: the replay comes from other tables than the evaluation.
+    (Also a KeyError: it is a failed lookup.)"""
+
+    def __str__(self) -> str:
+        return str(self.args[0]) if self.args else ""
+
+
 def save_replay(
     out: Path,
     models: dict[int, GeometricModel],
@@ -125,8 +133,8 @@ class GeometricReplay:
             ok: (P, N) whether each estimator returned a pose (estimator order).
 
         Raises:
-            KeyError: a working candidate has no replay row (the replay comes from other
-                tables than the evaluation).
+            ReplayRowMissingError: a working candidate has no replay row (the replay comes
+                from other tables than the evaluation).
         """
         n_pairs, n_steps = routes.shape
         pred_R = np.full((n_pairs, n_steps), np.inf)
@@ -140,7 +148,7 @@ class GeometricReplay:
                     continue
                 name = estimators[e]
                 if (key, name) not in self.rows:
-                    raise KeyError(
+                    raise ReplayRowMissingError(
                         f"no verifier replay row for {key} / {name}: rerun `poseagent verify "
                         "eval` on the same tables"
                     )

@@ -289,6 +289,13 @@ def peer_features(R: np.ndarray, t: np.ndarray, peers: Sequence[Pose]) -> dict[s
     return values
 
 
+def _unit_direction(t: np.ndarray) -> tuple[np.ndarray, float]:
+    """(t as a unit (3,) vector, |t|); a zero t is returned as is (no direction to take)."""
+    t = np.asarray(t, dtype=np.float64).reshape(3)
+    norm = float(np.linalg.norm(t))
+    return (t / norm if norm > 1e-12 else t), norm
+
+
 def with_peers(
     features: np.ndarray, R: np.ndarray, t: np.ndarray, peers: Sequence[Pose]
 ) -> np.ndarray:
@@ -298,9 +305,7 @@ def with_peers(
     route step by step (each candidate seeing the candidates executed before it) needs the
     expensive evidence features once per candidate, not once per step.
     """
-    t = np.asarray(t, dtype=np.float64).reshape(3)
-    norm = float(np.linalg.norm(t))
-    values = peer_features(np.asarray(R, dtype=np.float64), t / norm if norm > 1e-12 else t, peers)
+    values = peer_features(np.asarray(R, dtype=np.float64), _unit_direction(t)[0], peers)
     out = np.array(features, dtype=np.float64, copy=True)
     out[list(PEER_COLUMNS)] = [values[name] for name in PEER_FEATURES]
     return out
@@ -324,9 +329,7 @@ def candidate_features(
         peers: the pair's other candidates' poses (see :data:`PEER_FEATURES`).
     """
     R = np.asarray(R, dtype=np.float64)
-    t = np.asarray(t, dtype=np.float64).reshape(3)
-    norm = float(np.linalg.norm(t))
-    t_unit = t / norm if norm > 1e-12 else t
+    t_unit, norm = _unit_direction(t)
     values: dict[str, float] = {}
     refined = []
     for m in MATCHERS:
