@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -23,6 +24,9 @@ from poseagent.commands._common import parse_intrinsics, print_json
 from poseagent.errors import CommandError
 from poseagent.verification.pair_cache import DEFAULT_CACHE_ROOT
 from tools.core.dataset import PAIRS_FILE, Dataset, DatasetFormatError, load_dataset
+
+if TYPE_CHECKING:
+    from poseagent.verification.geometric_training import GeometricTrainConfig
 
 DEFAULT_DATA = Path("../shared/data")
 DEFAULT_TABLES = Path("data/tables")
@@ -85,9 +89,18 @@ def train_command(args: argparse.Namespace) -> int:
         from poseagent.verification.geometric_training import train_and_save
 
         out = args.out or Path("poseagent/models/verifier_geometric.json")
-        summary = train_and_save(
-            datasets, args.tables, args.cache, out, seed=args.seed, progress=not args.quiet
-        )
+        try:
+            summary = train_and_save(
+                datasets,
+                args.tables,
+                args.cache,
+                out,
+                seed=args.seed,
+                config=_geometric_config(args),
+                progress=not args.quiet,
+            )
+        except ValueError as e:
+            raise CommandError(str(e)) from e
         print(json.dumps(summary, indent=1))
         return 0
     from poseagent.verification.pvn_training import PVNTrainConfig, train_pvn_command
@@ -120,6 +133,7 @@ def eval_command(args: argparse.Namespace) -> int:
         folds=args.folds,
         seed=args.seed,
         verifiers=tuple(v.strip() for v in args.verifiers.split(",")),
+        geometric=_geometric_config(args),
         pvn_preset=args.pvn_preset,
         pvn_steps=args.pvn_steps,
     )
@@ -175,6 +189,33 @@ def pair_command(args: argparse.Namespace) -> int:
         raise CommandError(str(e)) from e
     print_json(output.model_dump(mode="json"))
     return 0
+
+
+def _geometric_config(args: argparse.Namespace) -> GeometricTrainConfig:
+    """The geometric verifier's training config: defaults plus the augmentation options.
+    (XGBoost stays single-threaded whatever --threads says, so the model is reproducible.)"""
+    from poseagent.verification.geometric_training import GeometricTrainConfig
+
+    return GeometricTrainConfig(
+        synthetic_per_pair=args.synthetic_per_pair,
+        perturbed_per_candidate=args.perturbed_per_candidate,
+    )
+
+
+def _augmentation_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--synthetic-per-pair",
+        type=int,
+        default=0,
+        help="geometric verifier: synthetic candidates around the ground truth per pair "
+        "(default: %(default)s, table candidates only)",
+    )
+    parser.add_argument(
+        "--perturbed-per-candidate",
+        type=int,
+        default=0,
+        help="geometric verifier: perturbed copies of each table candidate (default: %(default)s)",
+    )
 
 
 def _common(parser: argparse.ArgumentParser, *, tables: bool = True) -> None:
@@ -242,6 +283,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     train_parser.add_argument(
         "--max-minutes", type=float, help="stop the PVN run after this long (resume continues it)"
     )
+    _augmentation_options(train_parser)
     train_parser.set_defaults(func=train_command)
 
     eval_parser = sub.add_parser("eval", help="scene-disjoint evaluation on the tables")
@@ -258,6 +300,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--pvn-preset", default="fold", help="PVN preset trained per fold (default: %(default)s)"
     )
     eval_parser.add_argument("--pvn-steps", type=int, help="override the fold preset's steps")
+    _augmentation_options(eval_parser)
     eval_parser.set_defaults(func=eval_command)
 
     pair_parser = sub.add_parser("pair", help="verify one candidate pose of one pair")

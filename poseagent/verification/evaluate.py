@@ -128,8 +128,9 @@ def _geometric_predictions(
 ) -> GeometricFolds:
     """Fold models' predictions of every working table candidate.
 
-    Models train on table + augmented candidates (peers: random subsets, as in a run); the
-    evaluated rows are the table candidates with every other candidate of the pair as peers.
+    Models train on table candidates, plus augmented ones if configured (peers: random subsets,
+    as in a run); the evaluated rows are the table candidates with every other candidate of the
+    pair as peers.
     """
     candidates = training_candidates(data, sorted(data.pairs), config.augment(), config.seed)
     features, _ = build_features(data, candidates, pair_cache, progress=progress)

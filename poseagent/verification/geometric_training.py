@@ -1,5 +1,14 @@
-"""Training the geometric verifier: features of table + augmented candidates → two XGBoost
-regressors on ``log(1 + e)``.
+"""Training the geometric verifier: features of table candidates (optionally plus augmented
+ones) → two XGBoost regressors on ``log(1 + e)``.
+
+By default it trains on the table candidates alone. Every row then looks like what the verifier
+is judged on: a real estimator's pose with its own confidence signals. Synthetic candidates
+carry no signals (NaN), and both kinds of augmented candidate have error distributions no
+estimator produces. On the 1,807 development pairs, scene-disjoint, adding them lowered
+Verifier-only AUC@5 from 0.629 to 0.621 and Spearman from 0.88 to 0.80 (BENCHMARKS.md, "Geometric
+verifier: training candidates"). ``synthetic_per_pair`` / ``perturbed_per_candidate`` turn them
+back on, e.g. when there are no tables yet. The PVN keeps its own augmentation (its backbone
+tokens need many candidates per pair to learn from).
 
 Deterministic: the augmentation is seeded per pair, XGBoost runs single-threaded with a fixed
 seed, so ``poseagent verify train`` rewrites the same shipped model from the same inputs.
@@ -49,9 +58,9 @@ class GeometricTrainConfig(BaseModel):
     table_weight: float = Field(2.0, ge=0)
     perturbed_weight: float = Field(1.0, ge=0)
     synthetic_weight: float = Field(1.0, ge=0)
-    # Extra candidates per pair (see AugmentConfig).
-    synthetic_per_pair: int = Field(12, ge=0)
-    perturbed_per_candidate: int = Field(1, ge=0)
+    # Extra candidates per pair (see AugmentConfig): off by default (see the module docstring).
+    synthetic_per_pair: int = Field(0, ge=0)
+    perturbed_per_candidate: int = Field(0, ge=0)
     seed: int = 0
     threads: int = Field(1, ge=1)
 
@@ -134,7 +143,11 @@ def fit_geometric(features: FeatureSet, config: GeometricTrainConfig) -> Geometr
     import xgboost as xgb
 
     if len(features.X) == 0:
-        raise ValueError("no training rows: is the verifier cache built (poseagent verify cache)?")
+        raise ValueError(
+            "no training rows: no pair has both cached evidence (poseagent verify cache) and "
+            "working table candidates; without tables, add synthetic candidates "
+            "(synthetic_per_pair, --synthetic-per-pair)"
+        )
     weights = np.array([config.weight(kind) for kind in features.kinds])
     params: dict[str, Any] = {
         "objective": config.objective,
@@ -173,7 +186,7 @@ def train_geometric(
     *,
     progress: bool = False,
 ) -> tuple[GeometricModel, dict[str, Any]]:
-    """Train on the pairs ``keys`` (their table candidates plus augmentation)."""
+    """Train on the pairs ``keys`` (their table candidates plus any configured augmentation)."""
     config = config or GeometricTrainConfig()
     candidates = training_candidates(data, keys, config.augment(), config.seed)
     features, missing = build_features(data, candidates, pair_cache, progress=progress)

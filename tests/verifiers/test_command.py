@@ -41,6 +41,13 @@ def test_cache_train_and_verify_one_pair(
     )
     assert "0 pairs computed, 2 already cached" in capsys.readouterr().out
 
+    # Without tables the default (table candidates only) has nothing to learn from: it says so.
+    no_tables = ["--tables", str(tmp_path / "no_tables"), "--out", str(model), "--quiet"]
+    common = ["verify", "train", "--data", str(data), "--cache", str(cache_root)]
+    assert main(common + no_tables) == 2
+    assert "--synthetic-per-pair" in capsys.readouterr().err
+    assert not model.exists()
+
     assert (
         main(
             [
@@ -54,6 +61,8 @@ def test_cache_train_and_verify_one_pair(
                 str(tmp_path / "no_tables"),
                 "--out",
                 str(model),
+                "--synthetic-per-pair",
+                "12",
             ]
         )
         == 0

@@ -46,7 +46,11 @@ def test_an_infinite_loop_is_stopped(sandbox: Sandbox) -> None:
 
 def test_a_memory_hog_hits_the_memory_limit(sandbox: Sandbox) -> None:
     result = sandbox.run("hog = []\nwhile True:\n    hog.append(bytearray(50_000_000))")
-    assert result.exit_code != 0 and "MemoryError" in result.stderr
+    assert result.exit_code != 0 and "MemoryError" in result.stderr, (
+        result.exit_code,
+        result.limit_hit,
+        result.stderr[-500:],
+    )
 
 
 def test_a_fork_loop_is_contained_and_killed(sandbox: Sandbox) -> None:
