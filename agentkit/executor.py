@@ -55,6 +55,18 @@ class ToolExecutor(Protocol):
     def execute(self, call: ToolUseBlock, ctx: ToolContext) -> ToolOutcome: ...
 
 
+@runtime_checkable
+class ObservingExecutor(Protocol):
+    """An executor that wants to see calls answered by someone else in the same run.
+
+    A replay answers recorded calls itself and hands only the others to its fallback executor.
+    A stateful tool behind that fallback (one that remembers earlier calls in ``ctx``) would then
+    miss the recorded history; ``observe`` gives it each recorded call and its outcome first.
+    """
+
+    def observe(self, call: ToolUseBlock, outcome: ToolOutcome, ctx: ToolContext) -> None: ...
+
+
 class _DaemonWorkers:
     """A reusable set of daemon worker threads for tool calls that have a time limit.
 

@@ -19,7 +19,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict
 
 from agentkit.errors import ReplayMismatchError, TraceFormatError
-from agentkit.executor import ToolExecutor, ToolOutcome
+from agentkit.executor import ObservingExecutor, ToolExecutor, ToolOutcome
 from agentkit.logging import get_logger
 from agentkit.loop import AgentLoop, LoopLimits, RunResult
 from agentkit.messages import Message, ToolUseBlock
@@ -79,7 +79,12 @@ class ReplayExecutor:
         answers = self._answers.get(call_key(call.name, call.input))
         if answers:
             recorded = answers.popleft()
-            return ToolOutcome(recorded.output, recorded.error, recorded.duration_s)
+            outcome = ToolOutcome(recorded.output, recorded.error, recorded.duration_s)
+            if isinstance(self.fallback, ObservingExecutor):
+                # Its tools may keep per-run state (e.g. what was verified so far): keep them
+                # in step with the recording before they answer an unrecorded call.
+                self.fallback.observe(call, outcome, ctx)
+            return outcome
         reason = "used up" if answers is not None else "not recorded"
         message = f"call of tool '{call.name}' with this input is {reason} in the trace"
         self.unrecorded_calls.append(

@@ -23,6 +23,7 @@ from typing import Any, TypeAlias
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from agentkit.errors import ToolInputError
 from agentkit.executor import ToolOutcome
 from agentkit.messages import ToolUseBlock
 from agentkit.tool import Tool, ToolContext
@@ -33,6 +34,7 @@ from poseagent.traces.run import ESTIMATE_PREFIX, PROFILE_TOOL, VERIFY_PREFIX
 from tools.core.candidate import PoseCandidate
 from tools.core.metrics import FAILURE_ERROR_DEG
 from tools.profilers.schema import feature_names
+from tools.verifiers.base import VerifierTool
 
 TableSource: TypeAlias = str | Path | pa.Table | Sequence[Row]
 Predictions = Mapping[tuple[str, str], tuple[float, float]]
@@ -231,6 +233,26 @@ class TableExecutor:
             return self._verify(pair_id, call, ctx)
         return _miss(f"the tables cannot answer tool '{call.name}'", tool=call.name)
 
+    def observe(self, call: ToolUseBlock, outcome: ToolOutcome, ctx: ToolContext) -> None:
+        """A call a replay answered from its recording (``agentkit.executor.ObservingExecutor``).
+
+        A recorded verification makes its candidate known to the live verifier: the geometric
+        one compares each candidate with those verified before it on the pair, and without this
+        a counterfactual past the recording would judge its first new candidate as if nothing
+        had run before.
+        """
+        if call.name.startswith(VERIFY_PREFIX):
+            self._note_verified(call, ctx)
+
+    def _note_verified(self, call: ToolUseBlock, ctx: ToolContext) -> None:
+        if not isinstance(self.verifier, VerifierTool):
+            return
+        try:
+            args = self.verifier.parse_input(call.input)
+        except ToolInputError:
+            return  # a malformed recorded call verified nothing
+        self.verifier.note_verified(args, ctx)
+
     def _estimate(self, pair_id: str, estimator: str) -> ToolOutcome:
         row = self.candidates.get((pair_id, estimator))
         if row is None:
@@ -260,6 +282,7 @@ class TableExecutor:
             return ToolOutcome(output, None, 0.0)
         predicted = self.predictions.get((pair_id, estimator))
         if predicted is not None:
+            self._note_verified(call, ctx)  # a later live verification sees it as a peer
             output = {
                 "e_R_hat": predicted[0],
                 "e_t_hat": predicted[1],

@@ -88,6 +88,33 @@ def test_lenient_replay_falls_back_and_records_the_divergence(tmp_path: Path) ->
     assert not report.identical
 
 
+class ObservingFallback(LiveExecutor):
+    """A fallback that keeps, in order, what it saw answered and what it ran itself."""
+
+    def __init__(self) -> None:
+        super().__init__(toy_registry())
+        self.seen: list[tuple[str, dict, dict | None]] = []
+
+    def observe(self, call: ToolUseBlock, outcome: ToolOutcome, ctx: ToolContext) -> None:
+        self.seen.append(("recorded", call.input, outcome.output))
+
+    def execute(self, call: ToolUseBlock, ctx: ToolContext) -> ToolOutcome:
+        outcome = super().execute(call, ctx)
+        self.seen.append(("ran", call.input, outcome.output))
+        return outcome
+
+
+def test_an_observing_fallback_sees_the_recorded_calls_first(tmp_path: Path) -> None:
+    record(tmp_path / "run.jsonl", target=2)
+    fallback = ObservingFallback()
+    replay(tmp_path / "run.jsonl", SumUntilPlanner(target=3), strict=False, fallback=fallback)
+    assert fallback.seen == [
+        ("recorded", {"a": 0, "b": 1}, {"sum": 1}),
+        ("recorded", {"a": 1, "b": 1}, {"sum": 2}),
+        ("ran", {"a": 2, "b": 1}, {"sum": 3}),
+    ]
+
+
 def test_lenient_replay_without_fallback_answers_with_an_error(tmp_path: Path) -> None:
     events = record(tmp_path / "run.jsonl", target=1).events
     executor = ReplayExecutor(events, strict=False)

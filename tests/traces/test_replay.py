@@ -11,6 +11,7 @@ import pytest
 
 from agentkit.messages import ToolUseBlock
 from agentkit.tool import ToolContext
+from agentkit.trace import ToolCallEvent, ToolResultEvent
 from policies.fallback import FallbackConfig
 from policies.fixed_order import FixedOrderPlanner
 from poseagent.cli import main
@@ -109,6 +110,39 @@ def test_counterfactual_reports_where_decisions_change(
     assert report["first_divergence_step"] is not None
     assert report["unrecorded_calls"][0]["name"] == "estimate_orb_teblid"
     assert report["recorded"]["e_max"] is not None  # truth found beside the sample's images
+
+
+def test_counterfactual_live_verifier_sees_the_recorded_candidates(
+    trace_dir: Path, candidate_table: Path
+) -> None:
+    """Past the recording, the live geometric verifier compares the new candidate with the
+    recorded one, as the agent would have: its answer equals verifying both in a fresh run."""
+    path = trace_dir / "pair0.jsonl"  # sift verified (recorded) and accepted at rank-1
+    summary = load_summary(path)
+    tables = TableExecutor(candidate_table, verifier=create_verifier("geometric"))
+    policy = policy_with(summary, K=2, tau_R=0.01, tau_t=0.01)
+    result = replay_trace(path, policy=policy, tables=tables)
+    assert result.replayed.executed == ["sift", "orb_teblid"]
+    events = result.report.result.events
+    calls = [e for e in events if isinstance(e, ToolCallEvent) and e.name.startswith("verify_")]
+    answers = {e.call_id: e.output for e in events if isinstance(e, ToolResultEvent)}
+    assert len(calls) == 2  # the first answered from the recording, the second live
+    replayed = answers[calls[1].call_id]
+    assert replayed is not None
+
+    def verify(inputs: list[dict]) -> dict:
+        verifier, ctx = create_verifier("geometric"), ToolContext()
+        outputs = [verifier.run(verifier.parse_input(i), ctx).model_dump() for i in inputs]
+        return outputs[-1]
+
+    with_peer = verify([calls[0].input, calls[1].input])
+    alone = verify([calls[1].input])
+    assert replayed["e_R_hat"] == pytest.approx(with_peer["e_R_hat"])
+    assert replayed["e_t_hat"] == pytest.approx(with_peer["e_t_hat"])
+    # The peer matters here, so the check above can tell the two apart.
+    assert (alone["e_R_hat"], alone["e_t_hat"]) != pytest.approx(
+        (with_peer["e_R_hat"], with_peer["e_t_hat"])
+    )
 
 
 def test_policy_sweep_over_tables_with_predictions(candidate_table: Path) -> None:

@@ -90,6 +90,12 @@ class VerifierTool(Tool[VerifyInput, VerifyOutput]):
     def predict(self, args: VerifyInput, ctx: ToolContext) -> tuple[float, float, float]:
         """(e_R_hat, e_t_hat, pair_time_s) for a candidate that has a pose."""
 
+    def note_verified(self, args: VerifyInput, ctx: ToolContext) -> None:
+        """Record, without predicting, that ``args.candidate`` was verified in this run by
+        someone else (a trace's recorded answer, a stored prediction). A verifier whose
+        prediction depends on earlier candidates of the pair overrides it; others keep no
+        such state."""
+
     def run(self, args: VerifyInput, ctx: ToolContext) -> VerifyOutput:
         start = time.perf_counter()
         if not args.candidate.ok:

@@ -237,6 +237,18 @@ class GeometricVerifierTool(VerifierTool):
         peers: list[tuple[np.ndarray, np.ndarray]] = cached[1]
         return peers
 
+    def note_verified(self, args: VerifyInput, ctx: ToolContext) -> None:
+        """The candidate becomes a peer of the pair's later candidates, as if verified here."""
+        pose = args.candidate.cam1_from_cam0
+        if not args.candidate.ok or pose is None:
+            return
+        known = self.peers(args, ctx)
+        if not any(
+            np.array_equal(R, pose.rotation) and np.array_equal(t, pose.translation)
+            for R, t in known
+        ):
+            known.append((pose.rotation, pose.translation))
+
     def predict(self, args: VerifyInput, ctx: ToolContext) -> tuple[float, float, float]:
         prepared, pair_time = self.prepared_evidence(args, ctx)
         candidate = args.candidate
