@@ -100,6 +100,10 @@ class StrategyOutcome:
     executed: np.ndarray
     seconds: np.ndarray
 
+    def take(self, pairs: np.ndarray) -> StrategyOutcome:
+        """The outcome on a subset of the pairs (a boolean mask or indices)."""
+        return StrategyOutcome(self.errors[pairs], self.executed[pairs], self.seconds[pairs])
+
 
 def run_policy(inputs: PolicyInputs, routes: np.ndarray, config: FallbackConfig) -> StrategyOutcome:
     """The agent's loop per pair: run the route in order until the policy stops."""
@@ -199,20 +203,32 @@ def policy_grid(
     ]
 
 
-def choose_policy(
-    inputs: PolicyInputs,
-    routes: np.ndarray,
-    grid: Sequence[FallbackConfig],
-    max_mean_executed: float = MAX_MEAN_EXECUTED,
-) -> tuple[FallbackConfig, float, float]:
-    """The grid point with the best AUC@5 whose mean estimators run is within the compute
-    target (ties: fewer estimators, then the earlier grid point); the cheapest point when none
-    is within it. Returns (config, AUC@5, mean estimators run) on ``inputs``."""
-    if not grid:
-        raise ValueError("empty policy grid")
+class PolicyRuns:
+    """:func:`run_policy` over every pair of ``inputs`` along ``routes``, once per config.
+
+    A pair's outcome depends on that pair alone, so the outcome on any subset of the pairs is a
+    slice of the all-pairs one: a grid searched on five validation splits, the budget ablation
+    and the threshold sweep all share one run per point.
+    """
+
+    def __init__(self, inputs: PolicyInputs, routes: np.ndarray) -> None:
+        self.inputs = inputs
+        self.routes = routes
+        self._outcomes: dict[FallbackConfig, StrategyOutcome] = {}
+
+    def __call__(self, config: FallbackConfig) -> StrategyOutcome:
+        outcome = self._outcomes.get(config)
+        if outcome is None:
+            outcome = self._outcomes[config] = run_policy(self.inputs, self.routes, config)
+        return outcome
+
+
+def _best_point(
+    outcomes: Sequence[StrategyOutcome], max_mean_executed: float
+) -> tuple[int, float, float]:
+    """(index, AUC@5, mean estimators run) of the point :func:`choose_policy` picks."""
     scored = []
-    for index, config in enumerate(grid):
-        outcome = run_policy(inputs, routes, config)
+    for index, outcome in enumerate(outcomes):
         auc5 = float(pose_auc(outcome.errors, (5.0,))[0])
         scored.append((auc5, float(outcome.executed.mean()), index))
     feasible = [s for s in scored if s[1] <= max_mean_executed + 1e-9]
@@ -220,6 +236,32 @@ def choose_policy(
         auc5, executed, index = max(feasible, key=lambda s: (s[0], -s[1], -s[2]))
     else:
         auc5, executed, index = min(scored, key=lambda s: (s[1], -s[0], s[2]))
+    return index, auc5, executed
+
+
+def _runs_for(inputs: PolicyInputs, routes: np.ndarray, runs: PolicyRuns | None) -> PolicyRuns:
+    if runs is None:
+        return PolicyRuns(inputs, routes)
+    if runs.inputs is not inputs or runs.routes is not routes:
+        raise ValueError("runs were made for other inputs or routes")
+    return runs
+
+
+def choose_policy(
+    inputs: PolicyInputs,
+    routes: np.ndarray,
+    grid: Sequence[FallbackConfig],
+    max_mean_executed: float = MAX_MEAN_EXECUTED,
+    runs: PolicyRuns | None = None,
+) -> tuple[FallbackConfig, float, float]:
+    """The grid point with the best AUC@5 whose mean estimators run is within the compute
+    target (ties: fewer estimators, then the earlier grid point); the cheapest point when none
+    is within it. Returns (config, AUC@5, mean estimators run) on ``inputs``. ``runs``: the
+    memoised runs of these inputs and routes, to share with other selections."""
+    if not grid:
+        raise ValueError("empty policy grid")
+    runs = _runs_for(inputs, routes, runs)
+    index, auc5, executed = _best_point([runs(c) for c in grid], max_mean_executed)
     return grid[index], auc5, executed
 
 
@@ -229,9 +271,14 @@ def nested_policy_selection(
     folds: np.ndarray,
     grid: Sequence[FallbackConfig],
     max_mean_executed: float = MAX_MEAN_EXECUTED,
+    runs: PolicyRuns | None = None,
 ) -> tuple[StrategyOutcome, dict[int, FallbackConfig]]:
     """Every fold's pairs run under the policy chosen on the other folds (validation), so the
     outcome carries no threshold tuned on the pairs it is scored on."""
+    if not grid:
+        raise ValueError("empty policy grid")
+    runs = _runs_for(inputs, routes, runs)
+    outcomes = [runs(c) for c in grid]
     n_pairs = inputs.errors.shape[0]
     errors, executed, seconds = np.empty(n_pairs), np.empty(n_pairs, np.int64), np.empty(n_pairs)
     chosen: dict[int, FallbackConfig] = {}
@@ -239,12 +286,12 @@ def nested_policy_selection(
         test, train = folds == fold, folds != fold
         if not train.any():
             raise ValueError("nested policy selection needs at least two folds")
-        config, _, _ = choose_policy(inputs.take(train), routes[train], grid, max_mean_executed)
-        chosen[int(fold)] = config
-        outcome = run_policy(inputs.take(test), routes[test], config)
+        index, _, _ = _best_point([o.take(train) for o in outcomes], max_mean_executed)
+        chosen[int(fold)] = grid[index]
+        held_out = outcomes[index].take(test)
         errors[test], executed[test], seconds[test] = (
-            outcome.errors,
-            outcome.executed,
-            outcome.seconds,
+            held_out.errors,
+            held_out.executed,
+            held_out.seconds,
         )
     return StrategyOutcome(errors, executed, seconds), chosen

@@ -21,6 +21,7 @@ from poseagent.evaluation.policy_eval import (
     TAU_T_GRID,
     MemoStepPredictor,
     PolicyInputs,
+    PolicyRuns,
     StrategyOutcome,
     choose_policy,
     fixed_choice,
@@ -133,15 +134,21 @@ def build_inputs(
 
 
 def strategies(
-    inputs: PolicyInputs, learned: np.ndarray, fixed: np.ndarray, policy: FallbackConfig
+    inputs: PolicyInputs,
+    learned: np.ndarray,
+    fixed: np.ndarray,
+    policy: FallbackConfig,
+    runs: PolicyRuns | None = None,
 ) -> dict[str, StrategyOutcome]:
+    """``runs``: memoised policy runs along ``learned`` (made here when not given)."""
+    runs = runs or PolicyRuns(inputs, learned)
     n = len(inputs.estimators)
     out = {
         "Rank-1 (ranker only)": fixed_choice(inputs, learned, 1),
         "Rank-2": fixed_choice(inputs, learned, 2) if n > 1 else fixed_choice(inputs, learned, 1),
         "Verifier-only (run all)": verifier_only(inputs),
         "Fixed order + verifier": run_policy(inputs, fixed, policy),
-        "**PoseAgent**": run_policy(inputs, learned, policy),
+        "**PoseAgent**": runs(policy),
         "Oracle@2": oracle_at(inputs, learned, min(2, n)),
         f"Oracle@{n}": oracle_at(inputs, learned, n),
     }
@@ -169,7 +176,8 @@ def render(result: dict[str, Any], policy: FallbackConfig, out_dir: Path) -> str
         )
     sets = sorted(set(datasets.tolist()))
     groups = {**{s: datasets == s for s in sets}, "pooled": np.ones(len(datasets), bool)}
-    outcomes = strategies(inputs, learned, fixed, policy)
+    runs = PolicyRuns(inputs, learned)  # the grid, the sweeps and the headline share runs
+    outcomes = strategies(inputs, learned, fixed, policy, runs)
     lines = [
         "# PoseAgent evaluation",
         "",
@@ -211,8 +219,8 @@ def render(result: dict[str, Any], policy: FallbackConfig, out_dir: Path) -> str
             "",
         ]
     lines += _targets(inputs, outcomes, groups, best_by_group)
-    lines += _policy_selection(inputs, learned, result["folds"], groups, best_by_group)
-    lines += _ablations(inputs, learned, policy)
+    lines += _policy_selection(runs, result["folds"], groups, best_by_group)
+    lines += _ablations(runs, policy)
     lines += _latency(inputs, outcomes, result["profile_seconds"])
     lines += _figures(inputs, outcomes, groups, out_dir)
     lines += _rank_curves(inputs, learned, out_dir)
@@ -254,13 +262,13 @@ def _targets(
 
 
 def _policy_selection(
-    inputs: PolicyInputs,
-    learned: np.ndarray,
+    runs: PolicyRuns,
     folds: np.ndarray,
     groups: dict[str, np.ndarray],
     best: dict[str, int],
 ) -> list[str]:
     """Choosing K, tau_R, tau_t on validation folds; the all-pairs choice is the default."""
+    inputs, learned = runs.inputs, runs.routes
     grid = policy_grid()
     lines = [
         "## Policy parameters chosen on validation folds",
@@ -275,7 +283,7 @@ def _policy_selection(
     ]
     if np.unique(folds).size < 2:
         return [*lines, "(needs at least two folds)", ""]
-    nested, chosen = nested_policy_selection(inputs, learned, folds, grid)
+    nested, chosen = nested_policy_selection(inputs, learned, folds, grid, runs=runs)
     for fold, config in sorted(chosen.items()):
         lines.append(
             f"| {fold} | {int((folds == fold).sum())} | {config.K} | {config.tau_R:g}° "
@@ -292,7 +300,7 @@ def _policy_selection(
         lines.append(
             f"| {g} | {a:.3f} | {100 * (a - b):+.1f} | {nested.executed[mask].mean():.2f} |"
         )
-    overall, auc5, executed = choose_policy(inputs, learned, grid)
+    overall, auc5, executed = choose_policy(inputs, learned, grid, runs=runs)
     lines += [
         "",
         f"Chosen on all scored pairs (the recommended default): K={overall.K}, "
@@ -365,7 +373,7 @@ def _rank_curves(inputs: PolicyInputs, learned: np.ndarray, out_dir: Path) -> li
     ]
 
 
-def _ablations(inputs: PolicyInputs, learned: np.ndarray, policy: FallbackConfig) -> list[str]:
+def _ablations(runs: PolicyRuns, policy: FallbackConfig) -> list[str]:
     lines = [
         "## Budget ablation (pooled)",
         "",
@@ -373,7 +381,7 @@ def _ablations(inputs: PolicyInputs, learned: np.ndarray, policy: FallbackConfig
         "|---:|---:|---:|---:|---:|",
     ]
     for k in range(1, 7):
-        o = run_policy(inputs, learned, policy.model_copy(update={"K": k}))
+        o = runs(policy.model_copy(update={"K": k}))
         a = _auc(o.errors)
         lines.append(f"| {k} | {a[0]:.3f} | {a[1]:.3f} | {a[2]:.3f} | {o.executed.mean():.2f} |")
     lines += [
@@ -386,9 +394,7 @@ def _ablations(inputs: PolicyInputs, learned: np.ndarray, policy: FallbackConfig
     for tau_r in TAU_R_GRID:
         cells = []
         for tau_t in TAU_T_GRID:
-            o = run_policy(
-                inputs, learned, policy.model_copy(update={"tau_R": tau_r, "tau_t": tau_t})
-            )
+            o = runs(policy.model_copy(update={"tau_R": tau_r, "tau_t": tau_t}))
             cells.append(f"{_auc(o.errors)[0]:.3f} ({o.executed.mean():.1f})")
         lines.append(f"| {tau_r:g}° | " + " | ".join(cells) + " |")
     return [*lines, ""]

@@ -1,9 +1,11 @@
 import numpy as np
+import pytest
 
 from policies.fallback import FallbackConfig
 from poseagent.evaluation.policy_eval import (
     MemoStepPredictor,
     PolicyInputs,
+    PolicyRuns,
     choose_policy,
     fixed_choice,
     nested_policy_selection,
@@ -106,6 +108,14 @@ def test_nested_selection_scores_each_fold_with_the_other_folds_choice() -> None
         held_out = folds == fold
         expected = run_policy(inputs.take(held_out), routes[held_out], config)
         np.testing.assert_array_equal(nested.errors[held_out], expected.errors)
+        # Slicing the shared all-pairs runs chooses what running the other folds alone would.
+        assert config == choose_policy(inputs.take(~held_out), routes[~held_out], grid)[0]
+    # Shared runs give the same answer and must belong to these inputs and routes.
+    runs = PolicyRuns(inputs, routes)
+    again, _ = nested_policy_selection(inputs, routes, folds, grid, runs=runs)
+    np.testing.assert_array_equal(again.errors, nested.errors)
+    with pytest.raises(ValueError, match="other inputs or routes"):
+        choose_policy(inputs, routes.copy(), grid, runs=runs)
 
 
 def test_the_loop_uses_step_predictions_when_a_predictor_is_given() -> None:
