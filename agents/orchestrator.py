@@ -258,8 +258,12 @@ class PoseAgentPlanner:
         ]
         reason = decision.reason
         if pose is None:
-            # The user-facing reason of a failure says what each estimator ran into.
-            causes = "; ".join(f"{e['estimator']}: {e['message'] or e['status']}" for e in executed)
+            # The user-facing reason of a failure says what each estimator ran into, each
+            # cause once (an unreadable image fails every estimator the same way).
+            by_cause: dict[str, list[str]] = {}
+            for e in executed:
+                by_cause.setdefault(e["message"] or e["status"], []).append(e["estimator"])
+            causes = "; ".join(f"{', '.join(names)}: {cause}" for cause, names in by_cause.items())
             reason = f"no estimator returned a pose ({causes})"
         return {
             "status": "ok" if pose is not None else "failed",

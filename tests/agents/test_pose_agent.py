@@ -61,6 +61,9 @@ def test_missing_image_gives_a_failure_with_reason_not_an_exception(
     assert result.status == "failed"
     assert [e.status for e in result.executed] == ["failed", "failed"]
     assert "not found" in result.executed[0].message
+    # Both estimators hit the same cause: the reason names it once, with both of them.
+    names = ", ".join(e.estimator for e in result.executed)
+    assert result.reason == f"no estimator returned a pose ({names}: {result.executed[0].message})"
     assert read_trace(tmp_path / "broken.jsonl").complete
 
 
