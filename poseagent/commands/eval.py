@@ -60,7 +60,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--out", type=Path, default=Path("runs/eval"))
     parser.add_argument("--folds", type=int, default=5, help="scene-grouped folds")
     defaults = FallbackConfig()
-    parser.add_argument("--K", type=int, default=defaults.K)
-    parser.add_argument("--tau-r", type=float, default=defaults.tau_R)
-    parser.add_argument("--tau-t", type=float, default=defaults.tau_t)
+    parser.add_argument(
+        "--K", type=int, default=defaults.K, help="estimator budget (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--tau-r",
+        type=float,
+        default=defaults.tau_R,
+        help="rotation accept threshold, degrees (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--tau-t",
+        type=float,
+        default=defaults.tau_t,
+        help="translation accept threshold, degrees (default: %(default)s)",
+    )
     parser.set_defaults(func=run)

@@ -213,18 +213,23 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="verifier behind the fallback policy (default: geometric)",
     )
     defaults = FallbackConfig()
-    parser.add_argument("--K", type=int, default=defaults.K, help="estimator budget per pair")
+    parser.add_argument(
+        "--K",
+        type=int,
+        default=defaults.K,
+        help="estimator budget per pair (default: %(default)s)",
+    )
     parser.add_argument(
         "--tau-r",
         type=float,
         default=defaults.tau_R,
-        help="accept threshold on the predicted rotation error, degrees",
+        help="accept threshold on the predicted rotation error, degrees (default: %(default)s)",
     )
     parser.add_argument(
         "--tau-t",
         type=float,
         default=defaults.tau_t,
-        help="accept threshold on the predicted translation error, degrees",
+        help="accept threshold on the predicted translation error, degrees (default: %(default)s)",
     )
     parser.add_argument(
         "--oracle-table",
