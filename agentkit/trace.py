@@ -14,6 +14,7 @@ reads every event, and replay goes back through it.
 
 from __future__ import annotations
 
+import functools
 import json
 import platform
 from collections.abc import Iterable, Mapping
@@ -234,11 +235,19 @@ def collect_versions(packages: Iterable[str] = ()) -> dict[str, str]:
     """``{"python": "3.11.7", package: version, ...}``; a missing package reads "not installed"."""
     versions = {"python": platform.python_version()}
     for package in packages:
-        try:
-            versions[package] = metadata.version(package)
-        except metadata.PackageNotFoundError:
-            versions[package] = "not installed"
+        versions[package] = _package_version(package)
     return versions
+
+
+@functools.cache
+def _package_version(package: str) -> str:
+    # Every loop records these in its run_start, and reading a package's metadata parses its
+    # METADATA file (about 1 ms each): uncached, that was most of the time of a loop replay.
+    # What is installed does not change under a running process.
+    try:
+        return metadata.version(package)
+    except metadata.PackageNotFoundError:
+        return "not installed"
 
 
 def events_of_kind(events: Iterable[TraceEvent], kind: str) -> list[TraceEvent]:

@@ -6,8 +6,9 @@
   recorded outputs (:func:`poseagent.traces.simulate_trace`): the path for bulk replays and
   policy sweeps, the one the < 2 s target is for;
 - ``fast (parsed)``: the same on already parsed traces (policy alone);
-- ``loop``: the full agentkit loop with the real planner (:func:`replay_trace`), on a sample of
-  the traces, extrapolated to ``n``: the exact, auditable path.
+- ``loop``: the full agentkit loop with the real planner (:func:`replay_trace`), on the first
+  ``--loop-sample`` traces (all of them with ``--loop-sample N``), extrapolated to ``n``: the
+  exact, auditable path.
 """
 
 from __future__ import annotations
@@ -53,8 +54,10 @@ def main() -> int:
     print(f"traces: {args.n} (replicas of {len(sources)} examples)")
     print(f"fast replay (read + policy): {fast:.3f} s  ({agree}/{args.n} reproduce the recording)")
     print(f"fast replay (parsed):        {parsed:.3f} s")
-    print(f"loop replay (extrapolated):  {loop:.3f} s  ({identical}/{len(sample)} identical)")
+    how = "all" if len(sample) == args.n else f"extrapolated from {len(sample)}"
+    print(f"loop replay ({how}): {loop:.3f} s  ({identical}/{len(sample)} identical)")
     print("target: < 2 s for the fast path:", "PASS" if fast < 2.0 else "FAIL")
+    print("           for the loop path:", "PASS" if loop < 2.0 else "FAIL")
     return 0 if fast < 2.0 and agree == args.n else 1
 
 
