@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from policies.fallback import FallbackConfig
+from poseagent.commands._common import add_policy_options, policy_from_args
 from poseagent.errors import CommandError
 
 
@@ -19,7 +19,7 @@ def run(args: argparse.Namespace) -> int:
             f"no verifier predictions at {args.predictions}: run "
             "`poseagent verify eval --tables ... --out ...` first"
         )
-    policy = FallbackConfig(K=args.K, tau_R=args.tau_r, tau_t=args.tau_t)
+    policy = policy_from_args(args)
     beside = args.predictions.parent / REPLAY_DIR
     if args.no_replay:
         replay = None
@@ -59,20 +59,5 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--out", type=Path, default=Path("runs/eval"))
     parser.add_argument("--folds", type=int, default=5, help="scene-grouped folds")
-    defaults = FallbackConfig()
-    parser.add_argument(
-        "--K", type=int, default=defaults.K, help="estimator budget (default: %(default)s)"
-    )
-    parser.add_argument(
-        "--tau-r",
-        type=float,
-        default=defaults.tau_R,
-        help="rotation accept threshold, degrees (default: %(default)s)",
-    )
-    parser.add_argument(
-        "--tau-t",
-        type=float,
-        default=defaults.tau_t,
-        help="translation accept threshold, degrees (default: %(default)s)",
-    )
+    add_policy_options(parser)
     parser.set_defaults(func=run)

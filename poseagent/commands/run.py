@@ -13,9 +13,13 @@ from tqdm import tqdm
 
 from agentkit.logging import get_logger
 from agents.pose_agent import AgentResult, PoseAgent
-from policies.fallback import FallbackConfig
 from policies.registry import planner_names
-from poseagent.commands._common import parse_intrinsics, print_json
+from poseagent.commands._common import (
+    add_policy_options,
+    parse_intrinsics,
+    policy_from_args,
+    print_json,
+)
 from poseagent.errors import CommandError
 from tools.core.dataset import Dataset, DatasetFormatError, load_dataset
 from tools.core.metrics import FAILURE_ERROR_DEG, summarize_errors
@@ -46,8 +50,8 @@ def build_agent(args: argparse.Namespace) -> PoseAgent:
         options["tables"] = [
             args.oracle_table or Path("data/tables") / args.data.name / "candidates.parquet"
         ]
+    policy = policy_from_args(args)
     try:
-        policy = FallbackConfig(K=args.K, tau_R=args.tau_r, tau_t=args.tau_t)
         return PoseAgent.from_pretrained(
             planner=args.planner,
             verifier=None if args.verifier == "none" else args.verifier,
@@ -212,25 +216,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default="geometric",
         help="verifier behind the fallback policy (default: geometric)",
     )
-    defaults = FallbackConfig()
-    parser.add_argument(
-        "--K",
-        type=int,
-        default=defaults.K,
-        help="estimator budget per pair (default: %(default)s)",
-    )
-    parser.add_argument(
-        "--tau-r",
-        type=float,
-        default=defaults.tau_R,
-        help="accept threshold on the predicted rotation error, degrees (default: %(default)s)",
-    )
-    parser.add_argument(
-        "--tau-t",
-        type=float,
-        default=defaults.tau_t,
-        help="accept threshold on the predicted translation error, degrees (default: %(default)s)",
-    )
+    add_policy_options(parser)
     parser.add_argument(
         "--oracle-table",
         type=Path,

@@ -19,10 +19,13 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from pydantic import ValidationError
+
 from agentkit.errors import TraceFormatError
 from policies.fallback import FallbackConfig
 from policies.registry import create_planner, planner_names
 from policies.route import RoutePlanner
+from poseagent.commands._common import policy_option_error
 from poseagent.errors import CommandError
 from poseagent.traces.audit import AuditReport, audit_paths
 from poseagent.traces.replay import policy_with, replay_summary, replay_trace
@@ -153,7 +156,12 @@ def replay_command(args: argparse.Namespace) -> int:
     for path in _traces(args.traces):
         policy: FallbackConfig | None = None
         if args.K is not None or args.tau_r is not None or args.tau_t is not None:
-            policy = policy_with(load_summary(path), K=args.K, tau_R=args.tau_r, tau_t=args.tau_t)
+            try:
+                policy = policy_with(
+                    load_summary(path), K=args.K, tau_R=args.tau_r, tau_t=args.tau_t
+                )
+            except ValidationError as e:
+                raise policy_option_error(e) from e
         try:
             replays.append(
                 replay_trace(

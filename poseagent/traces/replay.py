@@ -92,10 +92,11 @@ def policy_with(
     tau_R: float | None = None,
     tau_t: float | None = None,
 ) -> FallbackConfig:
-    """The trace's policy with the given fields replaced."""
+    """The trace's policy with the given fields replaced (validated: a ``K`` of 0 or a
+    negative threshold raises :class:`pydantic.ValidationError`)."""
     base = FallbackConfig(**summary.policy_config)
     changes = {k: v for k, v in {"K": K, "tau_R": tau_R, "tau_t": tau_t}.items() if v is not None}
-    return base.model_copy(update=changes) if changes else base
+    return FallbackConfig(**{**base.model_dump(), **changes}) if changes else base
 
 
 # ---- loop replay --------------------------------------------------------------------------------
