@@ -12,6 +12,27 @@ from pydantic import ValidationError
 from policies.fallback import FallbackConfig
 from poseagent.errors import CommandError
 
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer ≥ 1 (counts, limits, workers, folds, threads)."""
+    return _int_at_least(text, 1, "a positive integer")
+
+
+def non_negative_int(text: str) -> int:
+    """argparse type: an integer ≥ 0."""
+    return _int_at_least(text, 0, "an integer ≥ 0")
+
+
+def _int_at_least(text: str, low: int, what: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+    if value < low:
+        raise argparse.ArgumentTypeError(f"expected {what}, got {value}")
+    return value
+
+
 POLICY_OPTIONS = {"K": "--K", "tau_R": "--tau-r", "tau_t": "--tau-t"}
 """FallbackConfig field → the command-line option that sets it."""
 
@@ -21,7 +42,7 @@ def add_policy_options(parser: argparse.ArgumentParser) -> None:
     defaults = FallbackConfig()
     parser.add_argument(
         "--K",
-        type=int,
+        type=positive_int,
         default=defaults.K,
         help="estimator budget per pair (default: %(default)s)",
     )

@@ -34,6 +34,7 @@ from agents.vlm.client import (
     image_tokens,
     resolve_model,
 )
+from poseagent.commands._common import positive_int
 from poseagent.commands.run import load_batch, run_batch, write_summary
 from poseagent.errors import CommandError
 from tools.core.pair import ImagePair
@@ -183,7 +184,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("baseline", choices=BASELINES)
     parser.add_argument("--data", type=Path, required=True, help="a pairs.jsonl data-set folder")
-    parser.add_argument("--limit", type=int, help="only the first N pairs")
+    parser.add_argument("--limit", type=positive_int, help="only the first N pairs")
     parser.add_argument("--model", help=f"model name (default: ${MODEL_ENV} or the built-in one)")
     parser.add_argument("--yes", action="store_true", help="run without asking about the cost")
     parser.add_argument(
@@ -197,9 +198,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=DEFAULT_ESTIMATORS,
         help=f"candidates of the ranker baselines (default: {DEFAULT_ESTIMATORS})",
     )
-    parser.add_argument("--image-long-side", type=int, default=768, help="px sent to the model")
+    parser.add_argument(
+        "--image-long-side", type=positive_int, default=768, help="px sent to the model"
+    )
     parser.add_argument("--timeout", type=float, default=60.0, help="seconds per VLM call")
-    parser.add_argument("--max-turns", type=int, default=8, help="vlm-coder: model turns per pair")
+    parser.add_argument(
+        "--max-turns", type=positive_int, default=8, help="vlm-coder: model turns per pair"
+    )
     parser.add_argument(
         "--total-time", type=float, default=600.0, help="vlm-coder: seconds per pair"
     )

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from poseagent.commands._common import add_policy_options, policy_from_args
+from poseagent.commands._common import add_policy_options, policy_from_args, positive_int
 from poseagent.errors import CommandError
 
 
@@ -58,6 +58,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="use one prediction per candidate (made with all candidates known) in the loop",
     )
     parser.add_argument("--out", type=Path, default=Path("runs/eval"))
-    parser.add_argument("--folds", type=int, default=5, help="scene-grouped folds")
+    parser.add_argument("--folds", type=positive_int, default=5, help="scene-grouped folds")
     add_policy_options(parser)
     parser.set_defaults(func=run)

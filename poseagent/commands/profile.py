@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from poseagent.commands._common import parse_intrinsics, print_json
+from poseagent.commands._common import parse_intrinsics, positive_int, print_json
 from poseagent.errors import CommandError
 from poseagent.tables.builder import build_table
 from tools.core.dataset import DatasetFormatError, load_dataset
@@ -101,13 +101,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--long-side",
-        type=int,
+        type=positive_int,
         default=PROFILE_LONG_SIDE,
         help="long side (px) the profile is computed at",
     )
     parser.add_argument("--data", type=Path, help="a pairs.jsonl data-set folder to profile")
     parser.add_argument("--out", type=Path, help="the Parquet profile table to write")
-    parser.add_argument("--limit", type=int, help="profile at most this many new pairs")
-    parser.add_argument("--workers", type=int, default=1, help="worker processes")
+    parser.add_argument("--limit", type=positive_int, help="profile at most this many new pairs")
+    parser.add_argument("--workers", type=positive_int, default=1, help="worker processes")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from policies.registry import create_planner, planner_names
-from poseagent.commands._common import print_json
+from poseagent.commands._common import positive_int, print_json
 from poseagent.errors import CommandError
 from tools.estimators.registry import DEFAULT_ESTIMATORS
 
@@ -193,7 +193,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "those in every set's candidate table)",
         )
         p.add_argument("--seed", type=int, default=0)
-        p.add_argument("--threads", type=int, default=1, help="XGBoost training threads")
+        p.add_argument("--threads", type=positive_int, default=1, help="XGBoost training threads")
         p.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
     p_train = commands.add_parser("train", help="train the shipped ranker on all usable pairs")
@@ -215,7 +215,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p_eval = commands.add_parser("eval", help="scene-disjoint evaluation report")
     tables_options(p_eval)
     p_eval.add_argument("--out", type=Path, required=True, help="report folder")
-    p_eval.add_argument("--folds", type=int, default=5, help="grouped K-fold over scene keys")
+    p_eval.add_argument(
+        "--folds", type=positive_int, default=5, help="grouped K-fold over scene keys"
+    )
     p_eval.add_argument(
         "--groups", default="scene,geometry,all", help="feature groups of the ablation"
     )

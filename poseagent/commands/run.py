@@ -18,6 +18,7 @@ from poseagent.commands._common import (
     add_policy_options,
     parse_intrinsics,
     policy_from_args,
+    positive_int,
     print_json,
 )
 from poseagent.errors import CommandError
@@ -199,7 +200,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--K1", help="intrinsics of image 1: fx,fy,cx,cy or 9 values")
     parser.add_argument("--pair-id", default="pair", help="id of a single pair (names its trace)")
     parser.add_argument("--data", type=Path, help="a pairs.jsonl data-set folder")
-    parser.add_argument("--limit", type=int, help="only the first N pairs of --data")
+    parser.add_argument("--limit", type=positive_int, help="only the first N pairs of --data")
     parser.add_argument(
         "--estimators",
         help=f"comma-separated candidate estimators (default: {','.join(DEFAULT_ESTIMATORS)})",

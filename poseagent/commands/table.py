@@ -6,6 +6,7 @@ import argparse
 from collections import defaultdict
 from pathlib import Path
 
+from poseagent.commands._common import positive_int
 from poseagent.errors import CommandError
 from poseagent.tables.builder import EXECUTORS, build_table, read_table
 from poseagent.tables.candidates import CandidateJob, row_error
@@ -103,7 +104,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     build_parser.add_argument(
         "--estimators", help="comma-separated names (default: the default set)"
     )
-    build_parser.add_argument("--workers", type=int, default=1, help="worker processes")
+    build_parser.add_argument("--workers", type=positive_int, default=1, help="worker processes")
     build_parser.add_argument("--executor", choices=sorted(EXECUTORS), default="local")
     build_parser.add_argument(
         "--time-limit",
@@ -111,7 +112,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=120.0,
         help="seconds per estimator per pair before it is recorded as timeout",
     )
-    build_parser.add_argument("--limit", type=int, help="run at most this many new pairs")
+    build_parser.add_argument("--limit", type=positive_int, help="run at most this many new pairs")
     build_parser.add_argument(
         "--shuffle-seed",
         type=int,

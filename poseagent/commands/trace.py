@@ -25,7 +25,7 @@ from agentkit.errors import TraceFormatError
 from policies.fallback import FallbackConfig
 from policies.registry import create_planner, planner_names
 from policies.route import RoutePlanner
-from poseagent.commands._common import policy_option_error
+from poseagent.commands._common import policy_option_error, positive_int
 from poseagent.errors import CommandError
 from poseagent.traces.audit import AuditReport, audit_paths
 from poseagent.traces.replay import policy_with, replay_summary, replay_trace
@@ -228,7 +228,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     common(p)
     p.add_argument("--planner", choices=planner_names(), help="another route planner")
     p.add_argument("--order", help="comma-separated order for --planner fixed")
-    p.add_argument("--K", type=int, help="another estimator budget")
+    p.add_argument("--K", type=positive_int, help="another estimator budget")
     p.add_argument("--tau-r", type=float, help="another rotation threshold (degrees)")
     p.add_argument("--tau-t", type=float, help="another translation threshold (degrees)")
     p.add_argument("--candidates", type=Path, help="candidate table for calls not in the trace")

@@ -20,7 +20,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from poseagent.commands._common import parse_intrinsics, print_json
+from poseagent.commands._common import (
+    non_negative_int,
+    parse_intrinsics,
+    positive_int,
+    print_json,
+)
 from poseagent.errors import CommandError
 from poseagent.verification.pair_cache import DEFAULT_CACHE_ROOT
 from tools.core.dataset import PAIRS_FILE, Dataset, DatasetFormatError, load_dataset
@@ -205,14 +210,14 @@ def _geometric_config(args: argparse.Namespace) -> GeometricTrainConfig:
 def _augmentation_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--synthetic-per-pair",
-        type=int,
+        type=non_negative_int,
         default=0,
         help="geometric verifier: synthetic candidates around the ground truth per pair "
         "(default: %(default)s, table candidates only)",
     )
     parser.add_argument(
         "--perturbed-per-candidate",
-        type=int,
+        type=non_negative_int,
         default=0,
         help="geometric verifier: perturbed copies of each table candidate (default: %(default)s)",
     )
@@ -239,7 +244,7 @@ def _common(parser: argparse.ArgumentParser, *, tables: bool = True) -> None:
             default=DEFAULT_TABLES,
             help="folder of <set>/candidates.parquet (default: %(default)s)",
         )
-    parser.add_argument("--threads", type=int, default=1, help="torch / XGBoost threads")
+    parser.add_argument("--threads", type=positive_int, default=1, help="torch / XGBoost threads")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -268,7 +273,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     train_parser.add_argument(
         "--preset", default="hour", help="PVN training preset (see PVNTrainConfig.preset)"
     )
-    train_parser.add_argument("--steps", type=int, help="override the preset's step count")
+    train_parser.add_argument("--steps", type=positive_int, help="override the preset's step count")
     train_parser.add_argument(
         "--run-dir",
         type=Path,
@@ -289,7 +294,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     eval_parser = sub.add_parser("eval", help="scene-disjoint evaluation on the tables")
     _common(eval_parser)
     eval_parser.add_argument("--out", type=Path, required=True, help="report folder")
-    eval_parser.add_argument("--folds", type=int, default=5, help="grouped folds over scenes")
+    eval_parser.add_argument(
+        "--folds", type=positive_int, default=5, help="grouped folds over scenes"
+    )
     eval_parser.add_argument("--seed", type=int, default=0)
     eval_parser.add_argument(
         "--verifiers",
@@ -299,7 +306,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     eval_parser.add_argument(
         "--pvn-preset", default="fold", help="PVN preset trained per fold (default: %(default)s)"
     )
-    eval_parser.add_argument("--pvn-steps", type=int, help="override the fold preset's steps")
+    eval_parser.add_argument(
+        "--pvn-steps", type=positive_int, help="override the fold preset's steps"
+    )
     _augmentation_options(eval_parser)
     eval_parser.set_defaults(func=eval_command)
 

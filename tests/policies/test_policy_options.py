@@ -1,4 +1,4 @@
-"""The policy's command-line options: one set of defaults, bad values named, never a traceback."""
+"""Command-line options: one set of policy defaults; bad values are named, never a traceback."""
 
 from __future__ import annotations
 
@@ -15,7 +15,10 @@ EXAMPLE = Path(__file__).resolve().parents[2] / "traces" / "examples" / "accept.
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
-        (["eval", "--predictions", str(EXAMPLE), "--K", "0"], "--K: input should be greater"),
+        (
+            ["eval", "--predictions", str(EXAMPLE), "--tau-r", "0"],
+            "--tau-r: input should be greater",
+        ),
         (
             ["run", "a.png", "b.png", "--K0", "1,1,1,1", "--K1", "1,1,1,1", "--tau-r", "-1"],
             "--tau-r: input should be greater than 0, got -1.0",
@@ -38,3 +41,24 @@ def test_run_and_eval_default_to_the_policy_defaults(capsys: pytest.CaptureFixtu
         text = " ".join(capsys.readouterr().out.split())
         assert f"(default: {defaults.K})" in text
         assert f"(default: {defaults.tau_R})" in text and f"(default: {defaults.tau_t})" in text
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["run", "--data", "x", "--limit", "-1"], "--limit: expected a positive integer, got -1"),
+        (["eval", "--K", "0"], "--K: expected a positive integer, got 0"),
+        (["trace", "replay", str(EXAMPLE), "--K", "0"], "--K: expected a positive integer, got 0"),
+        (["table", "build", "x", "--out", "y", "--workers", "0"], "--workers: expected a positive"),
+        (["verify", "eval", "--out", "x", "--synthetic-per-pair", "-2"], "an integer ≥ 0, got -2"),
+        (["rank", "eval", "--out", "x", "--folds", "five"], "--folds: expected a positive integer"),
+    ],
+)
+def test_counts_must_be_positive_before_anything_runs(
+    argv: list[str], message: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # A negative --limit used to slice pairs[:-1] and run all but the last pair.
+    with pytest.raises(SystemExit) as stopped:
+        main(argv)
+    assert stopped.value.code == 2
+    assert message in capsys.readouterr().err
