@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from typing import Any
 
 import numpy as np
@@ -21,6 +22,17 @@ def positive_int(text: str) -> int:
 def non_negative_int(text: str) -> int:
     """argparse type: an integer ≥ 0."""
     return _int_at_least(text, 0, "an integer ≥ 0")
+
+
+def positive_float(text: str) -> float:
+    """argparse type: a finite number > 0 (time limits, seconds)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}") from None
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {value:g}")
+    return value
 
 
 def _int_at_least(text: str, low: int, what: str) -> int:

@@ -34,7 +34,7 @@ from agents.vlm.client import (
     image_tokens,
     resolve_model,
 )
-from poseagent.commands._common import positive_int
+from poseagent.commands._common import positive_float, positive_int
 from poseagent.commands.run import load_batch, run_batch, write_summary
 from poseagent.errors import CommandError
 from tools.core.pair import ImagePair
@@ -201,17 +201,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--image-long-side", type=positive_int, default=768, help="px sent to the model"
     )
-    parser.add_argument("--timeout", type=float, default=60.0, help="seconds per VLM call")
+    parser.add_argument("--timeout", type=positive_float, default=60.0, help="seconds per VLM call")
     parser.add_argument(
         "--max-turns", type=positive_int, default=8, help="vlm-coder: model turns per pair"
     )
     parser.add_argument(
-        "--total-time", type=float, default=600.0, help="vlm-coder: seconds per pair"
+        "--total-time", type=positive_float, default=600.0, help="vlm-coder: seconds per pair"
     )
     parser.add_argument(
-        "--sandbox-time", type=float, default=60.0, help="vlm-coder: seconds per run_python"
+        "--sandbox-time",
+        type=positive_float,
+        default=60.0,
+        help="vlm-coder: seconds per run_python",
     )
-    parser.add_argument("--tool-time-limit", type=float, default=120.0)
+    parser.add_argument("--tool-time-limit", type=positive_float, default=120.0)
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output folder")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=dispatch)

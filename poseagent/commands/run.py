@@ -18,6 +18,7 @@ from poseagent.commands._common import (
     add_policy_options,
     parse_intrinsics,
     policy_from_args,
+    positive_float,
     positive_int,
     print_json,
 )
@@ -226,7 +227,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
         "--tool-time-limit",
-        type=float,
+        type=positive_float,
         default=120.0,
         help="seconds before a tool call is recorded as timed out",
     )

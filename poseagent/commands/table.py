@@ -6,7 +6,7 @@ import argparse
 from collections import defaultdict
 from pathlib import Path
 
-from poseagent.commands._common import positive_int
+from poseagent.commands._common import positive_float, positive_int
 from poseagent.errors import CommandError
 from poseagent.tables.builder import EXECUTORS, build_table, read_table
 from poseagent.tables.candidates import CandidateJob, row_error
@@ -108,7 +108,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     build_parser.add_argument("--executor", choices=sorted(EXECUTORS), default="local")
     build_parser.add_argument(
         "--time-limit",
-        type=float,
+        type=positive_float,
         default=120.0,
         help="seconds per estimator per pair before it is recorded as timeout",
     )

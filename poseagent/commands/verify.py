@@ -23,6 +23,7 @@ import numpy as np
 from poseagent.commands._common import (
     non_negative_int,
     parse_intrinsics,
+    positive_float,
     positive_int,
     print_json,
 )
@@ -286,7 +287,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="continue the PVN run in --run-dir from its last checkpoint",
     )
     train_parser.add_argument(
-        "--max-minutes", type=float, help="stop the PVN run after this long (resume continues it)"
+        "--max-minutes",
+        type=positive_float,
+        help="stop the PVN run after this long (resume continues it)",
     )
     _augmentation_options(train_parser)
     train_parser.set_defaults(func=train_command)

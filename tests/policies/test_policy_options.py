@@ -52,6 +52,9 @@ def test_run_and_eval_default_to_the_policy_defaults(capsys: pytest.CaptureFixtu
         (["table", "build", "x", "--out", "y", "--workers", "0"], "--workers: expected a positive"),
         (["verify", "eval", "--out", "x", "--synthetic-per-pair", "-2"], "an integer ≥ 0, got -2"),
         (["rank", "eval", "--out", "x", "--folds", "five"], "--folds: expected a positive integer"),
+        # A negative time limit used to record every estimator as failed in the table.
+        (["table", "build", "x", "--out", "y", "--time-limit", "-1"], "expected a number > 0"),
+        (["run", "--data", "x", "--tool-time-limit", "nan"], "expected a number > 0, got nan"),
     ],
 )
 def test_counts_must_be_positive_before_anything_runs(
