@@ -168,8 +168,15 @@ def pair_command(args: argparse.Namespace) -> int:
 
     if len(args.images) != 2 or args.K0 is None or args.K1 is None:
         raise CommandError("give IMAGE0 IMAGE1 --K0 .. --K1 .. --R .. --t ..")
-    R = project_to_rotation(_floats(args.R, 9, "--R").reshape(3, 3))
+    given = _floats(args.R, 9, "--R").reshape(3, 3)
+    # Printed rotations are rounded, so a near-rotation is projected back onto SO(3); anything
+    # farther is a wrong input, not rounding, and is refused rather than silently replaced.
+    if np.linalg.norm(given.T @ given - np.eye(3)) > 1e-2 or np.linalg.det(given) <= 0:
+        raise CommandError("--R: not a rotation matrix (R^T R != I or det(R) <= 0)")
+    R = project_to_rotation(given)
     t = _floats(args.t, 3, "--t")
+    if not np.all(np.isfinite(t)) or np.linalg.norm(t) < 1e-12:
+        raise CommandError("--t: needs a finite, nonzero translation (its direction is verified)")
     candidate = PoseCandidate(
         estimator=args.estimator, status="ok", cam1_from_cam0=RelativePose.from_Rt(R, t)
     )

@@ -127,3 +127,20 @@ def test_unknown_set_and_verifier_are_named(
         == 2
     )
     assert "unknown verifier 'magic' (known: geometric, pvn)" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("R", "t", "message"),
+    [
+        ("1,2,3,4,5,6,7,8,9", "1,0,0", "--R: not a rotation matrix"),
+        ("1,0,0,0,1,0,0,0,-1", "1,0,0", "--R: not a rotation matrix"),  # a reflection
+        ("1,0,0,0,1,0,0,0,1", "0,0,0", "--t: needs a finite, nonzero translation"),
+    ],
+)
+def test_a_candidate_that_is_not_a_pose_is_refused(
+    R: str, t: str, message: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # Rounded rotations are projected back onto SO(3); these are wrong inputs, not rounding.
+    argv = ["verify", "pair", "a", "b", "--K0", "1,1,0,0", "--K1", "1,1,0,0", "--R", R, "--t", t]
+    assert main(argv) == 2
+    assert message in capsys.readouterr().err
