@@ -81,6 +81,11 @@ def scene_folds(scene_keys: Sequence[str], n_folds: int) -> np.ndarray:
 
 def out_of_fold_scores(data: RankingData, folds: np.ndarray, config: RankerConfig) -> np.ndarray:
     """(P, N) scores, each pair's from a ranker trained on the other folds."""
+    if np.unique(folds).size < 2:
+        raise ValueError(
+            "out-of-fold scoring needs at least 2 folds (--folds 2 or more) over at least 2 "
+            f"scenes; got {np.unique(folds).size} fold(s)"
+        )
     scores = np.zeros_like(data.errors)
     for fold in np.unique(folds):
         test = np.flatnonzero(folds == fold)

@@ -65,3 +65,10 @@ def test_counts_must_be_positive_before_anything_runs(
         main(argv)
     assert stopped.value.code == 2
     assert message in capsys.readouterr().err
+
+
+def test_one_fold_is_refused_with_the_reason(capsys: pytest.CaptureFixture[str]) -> None:
+    tables = Path(__file__).resolve().parents[2] / "data" / "tables"
+    argv = ["rank", "eval", "--tables", str(tables), "--sets", "tum_fr3_office_small"]
+    assert main([*argv, "--folds", "1", "--out", "unused", "--quiet"]) == 2
+    assert "needs at least 2 folds" in capsys.readouterr().err
