@@ -5,4 +5,4 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
-.venv/bin/poseagent run --data poseagent/sample/tum_fr3_office_small --out runs/sample "$@"
+.venv/bin/poseagent run --data poseagent/sample/tum_fr3_office_small --out runs/sample --overwrite "$@"

@@ -35,7 +35,14 @@ from agents.vlm.client import (
     resolve_model,
 )
 from poseagent.commands._common import positive_float, positive_int
-from poseagent.commands.run import load_batch, run_batch, write_summary
+from poseagent.commands.run import (
+    add_batch_output_options,
+    batch_line,
+    earlier_results,
+    load_batch,
+    run_batch,
+    write_summary,
+)
 from poseagent.errors import CommandError
 from tools.core.pair import ImagePair
 
@@ -147,9 +154,11 @@ def dispatch(
         timeout_s=args.timeout,
         image_long_side=args.image_long_side,
     )
-    calls, worst, cost = _estimate(args, pairs, _system_tokens(args, estimators))
+    done = earlier_results(args.out, resume=args.resume, overwrite=args.overwrite)
+    todo = [pair for pair in pairs if pair.pair_id not in done]
+    calls, worst, cost = _estimate(args, todo, _system_tokens(args, estimators))
     print(
-        f"{args.baseline} on {len(pairs)} pairs with {client.config.model}: about {calls} calls "
+        f"{args.baseline} on {len(todo)} pairs with {client.config.model}: about {calls} calls "
         f"(at most {worst}), estimated cost ${cost:.2f}"
     )
     _confirm(args, cost)
@@ -161,13 +170,13 @@ def dispatch(
         pairs,
         args.out,
         args.quiet,
+        done,
     )
     usage = client.usage
     header = [
         f"# PoseAgent run on `{dataset.name}` ({args.baseline}, {client.config.model})",
         "",
-        f"{len(results)} pairs in {time.perf_counter() - start:.1f} s; "
-        f"traces in `{args.out / 'traces'}`.",
+        batch_line(results, done, time.perf_counter() - start, args.out),
         f"VLM calls: {usage.calls}; tokens in/out: {usage.input_tokens}/{usage.output_tokens}; "
         f"estimated cost ${usage.cost_usd:.4f} (transport: {client.transport.name}).",
     ]
@@ -216,5 +225,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--tool-time-limit", type=positive_float, default=120.0)
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output folder")
+    add_batch_output_options(parser)
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=dispatch)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import re
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 from pydantic import ValidationError
@@ -118,17 +118,68 @@ def load_batch(folder: Path) -> Dataset:
         raise CommandError(str(e)) from e
 
 
+RESULTS_FILE = "results.jsonl"
+"""One :class:`AgentResult` a line, written and flushed as each pair finishes."""
+
+
+def add_batch_output_options(parser: argparse.ArgumentParser) -> None:
+    """``--resume`` / ``--overwrite``: what to do with the results already in ``--out``."""
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument(
+        "--resume",
+        action="store_true",
+        help="keep the results already in --out and run only the pairs without one",
+    )
+    group.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="start over in --out, replacing its results and traces",
+    )
+
+
+def earlier_results(out: Path, *, resume: bool, overwrite: bool) -> dict[str, AgentResult]:
+    """The results a batch into ``out`` keeps, by pair id (empty unless ``resume``).
+
+    A folder that already holds results is never overwritten silently: that is hours of
+    estimator time, or money for a VLM baseline. A line torn by a killed run is skipped (its
+    pair runs again).
+    """
+    path = out / RESULTS_FILE
+    held = path.is_file() and path.stat().st_size > 0
+    if held and not (resume or overwrite):
+        raise CommandError(
+            f"{path} already holds results: pass --resume to continue that run, "
+            "--overwrite to start over, or choose another --out"
+        )
+    if overwrite:
+        for stale in [path, out / "summary.md", *sorted((out / "traces").glob("*.jsonl"))]:
+            stale.unlink(missing_ok=True)
+        return {}
+    done: dict[str, AgentResult] = {}
+    if resume and held:
+        for line in path.read_text(encoding="utf-8").splitlines():
+            try:
+                result = AgentResult.model_validate_json(line)
+            except ValidationError:
+                continue
+            done[result.pair_id] = result
+    return done
+
+
 def run_batch(
     run: Callable[[ImagePair, Path], AgentResult],
     dataset: Dataset,
     pairs: Sequence[ImagePair],
     out: Path,
     quiet: bool = False,
+    done: Mapping[str, AgentResult] | None = None,
 ) -> list[AgentResult]:
     """Run ``run(pair, trace_path)`` on every pair, writing ``out/results.jsonl`` as it goes
-    and traces to ``out/traces``; rejected lines and pairs that raise become failed results."""
+    and traces to ``out/traces``; rejected lines and pairs that raise become failed results.
+    ``done``: earlier results (see :func:`earlier_results`) whose pairs are not run again."""
     traces = out / "traces"
     traces.mkdir(parents=True, exist_ok=True)
+    done = done or {}
     results = [
         AgentResult(
             pair_id=r.pair_id or f"line {r.line}",
@@ -137,10 +188,16 @@ def run_batch(
         )
         for r in dataset.rejected
     ]
-    with (out / "results.jsonl").open("w", encoding="utf-8") as handle:
-        for result in results:
-            handle.write(result.model_dump_json() + "\n")
-        for pair in tqdm(pairs, unit="pair", disable=quiet, dynamic_ncols=True):
+    results += [done[pair.pair_id] for pair in pairs if pair.pair_id in done]
+    todo = [pair for pair in pairs if pair.pair_id not in done]
+    # The kept results are rewritten to a new file that replaces the old one in one step, so a
+    # kill at any moment leaves either the old results or the new ones, never fewer.
+    path = out / RESULTS_FILE
+    staged = path.with_name(RESULTS_FILE + ".tmp")
+    staged.write_text("".join(r.model_dump_json() + "\n" for r in results), encoding="utf-8")
+    staged.replace(path)
+    with path.open("a", encoding="utf-8") as handle:
+        for pair in tqdm(todo, unit="pair", disable=quiet, dynamic_ncols=True):
             trace = traces / f"{_safe_name(pair.pair_id)}.jsonl"
             try:
                 result = run(pair, trace)
@@ -168,19 +225,33 @@ def write_summary(out: Path, header: Sequence[str], results: list[AgentResult]) 
 def run_dataset(args: argparse.Namespace) -> int:
     dataset = load_batch(args.data)
     pairs = dataset.pairs[: args.limit] if args.limit else dataset.pairs
+    done = earlier_results(args.out, resume=args.resume, overwrite=args.overwrite)
     agent = build_agent(args)
     start = time.perf_counter()
     results = run_batch(
-        lambda pair, trace: agent.run(pair, trace_path=trace), dataset, pairs, args.out, args.quiet
+        lambda pair, trace: agent.run(pair, trace_path=trace),
+        dataset,
+        pairs,
+        args.out,
+        args.quiet,
+        done,
     )
     header = [
         f"# PoseAgent run on `{dataset.name}`",
         "",
-        f"{len(results)} pairs in {time.perf_counter() - start:.1f} s; "
-        f"traces in `{args.out / 'traces'}`.",
+        batch_line(results, done, time.perf_counter() - start, args.out),
     ]
     write_summary(args.out, header, results)
     return 0
+
+
+def batch_line(
+    results: Sequence[AgentResult], done: Mapping[str, AgentResult], seconds: float, out: Path
+) -> str:
+    """The summary's first line: how many pairs, how many of them an earlier run had done."""
+    kept = sum(1 for r in results if r.pair_id in done)
+    resumed = f" ({kept} kept from the earlier run, {len(results) - kept} run now)" if kept else ""
+    return f"{len(results)} pairs{resumed} in {seconds:.1f} s; traces in `{out / 'traces'}`."
 
 
 def dispatch(args: argparse.Namespace) -> int:
@@ -231,6 +302,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=120.0,
         help="seconds before a tool call is recorded as timed out",
     )
+    add_batch_output_options(parser)
     parser.add_argument(
         "--out",
         type=Path,

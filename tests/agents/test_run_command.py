@@ -161,3 +161,56 @@ def test_a_pair_that_crashes_the_agent_is_reported_and_the_batch_goes_on(
     assert results[0]["reason"] == "internal error: RuntimeError: planted bug"
     assert results[0]["e_R"] == 180.0  # a crash scores as a failure, it is not dropped
     assert f"`{first}`: internal error" in (out / "summary.md").read_text()
+
+
+def test_a_batch_resumes_or_starts_over_but_never_overwrites_silently(
+    sample_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import json
+
+    from agents.pose_agent import AgentResult, PoseAgent
+    from tools.core.pair import ImagePair
+
+    ran: list[str] = []
+
+    def record(
+        self: PoseAgent, pair: ImagePair, trace_path: str | Path | None = None
+    ) -> AgentResult:
+        ran.append(pair.pair_id)
+        assert trace_path is not None
+        Path(trace_path).write_text("{}\n")
+        return AgentResult.failure(pair, "scripted", trace_path=str(trace_path))
+
+    monkeypatch.setattr(PoseAgent, "run", record)
+    out = tmp_path / "run"
+    base = ["run", "--data", str(sample_dir), "--estimators", "sift", "--planner", "fixed"]
+    base += ["--verifier", "none", "--out", str(out), "--quiet"]
+    ids = [
+        json.loads(line)["pair_id"]
+        for line in (sample_dir / "pairs.jsonl").read_text().splitlines()
+    ]
+
+    assert main([*base, "--limit", "2"]) == 0
+    assert ran == ids[:2]
+    # Running into a folder with results again is refused: nothing is lost by accident.
+    assert main([*base, "--limit", "3"]) == 2
+    assert len((out / "results.jsonl").read_text().splitlines()) == 2
+    # A killed run leaves a torn last line; --resume skips it and runs only what is missing.
+    with (out / "results.jsonl").open("a") as handle:
+        handle.write('{"pair_id": "torn')
+    ran.clear()
+    assert main([*base, "--limit", "3", "--resume"]) == 0
+    assert ran == [ids[2]]
+    results = [
+        json.loads(line)["pair_id"]
+        for line in (out / "results.jsonl").read_text().split("\n")
+        if line
+    ]
+    assert results == ids[:3]
+    assert "3 pairs (2 kept from the earlier run, 1 run now)" in (out / "summary.md").read_text()
+    # --overwrite starts over: old results and traces go.
+    ran.clear()
+    assert main([*base, "--limit", "1", "--overwrite"]) == 0
+    assert ran == ids[:1]
+    assert len((out / "results.jsonl").read_text().splitlines()) == 1
+    assert len(list((out / "traces").glob("*.jsonl"))) == 1

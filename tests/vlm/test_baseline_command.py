@@ -129,3 +129,30 @@ def test_yes_skips_the_question(
         _run(sample_dir, tmp_path, "vlm-ranker", "--confirm-above", "0", "--yes", "--limit", "1")
         == 0
     )
+
+
+def test_a_resumed_baseline_pays_only_for_the_pairs_still_to_run(
+    sample_dir: Path,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    transport = _always(fake_text('{"ranking": ["orb_teblid", "sift"]}'))
+    _install(monkeypatch, transport)
+    out = tmp_path / "vlm-ranker"
+    lines = (sample_dir / "pairs.jsonl").read_text().splitlines()
+    first = tmp_path / "first"
+    first.mkdir()
+    for record in map(json.loads, lines[:1]):  # an earlier run that did the first pair only
+        record["image0"] = str(sample_dir / record["image0"])
+        record["image1"] = str(sample_dir / record["image1"])
+        (first / "pairs.jsonl").write_text(json.dumps(record) + "\n")
+    assert _run(first, out, "vlm-ranker") == 0
+    assert transport.calls == 1
+    assert _run(sample_dir, out, "vlm-ranker") == 2  # results there: refused, no call made
+    assert transport.calls == 1
+    capsys.readouterr()
+    assert _run(sample_dir, out, "vlm-ranker", "--resume") == 0
+    assert capsys.readouterr().out.splitlines()[0].startswith("vlm-ranker on 1 pairs")
+    assert transport.calls == 2
+    assert len((out / "results.jsonl").read_text().splitlines()) == 2
