@@ -109,23 +109,30 @@ def train_command(args: argparse.Namespace) -> int:
             raise CommandError(str(e)) from e
         print(json.dumps(summary, indent=1))
         return 0
-    from poseagent.verification.pvn_training import PVNTrainConfig, train_pvn_command
+    from poseagent.verification.pvn_training import (
+        PVNTrainConfig,
+        RunDirError,
+        train_pvn_command,
+    )
 
     config = PVNTrainConfig.preset(args.preset).model_copy(
         update={k: v for k, v in {"steps": args.steps, "seed": args.seed}.items() if v is not None}
     )
     out = args.out or Path("poseagent/models/pvn.pt")
-    summary = train_pvn_command(
-        datasets,
-        args.tables,
-        args.cache,
-        out,
-        config,
-        run_dir=args.run_dir,
-        resume=args.resume,
-        progress=not args.quiet,
-        max_seconds=args.max_minutes * 60 if args.max_minutes else None,
-    )
+    try:
+        summary = train_pvn_command(
+            datasets,
+            args.tables,
+            args.cache,
+            out,
+            config,
+            run_dir=args.run_dir,
+            resume=args.resume,
+            progress=not args.quiet,
+            max_seconds=args.max_minutes * 60 if args.max_minutes else None,
+        )
+    except RunDirError as e:
+        raise CommandError(str(e)) from e
     print(json.dumps(summary, indent=1))
     return 0
 

@@ -41,6 +41,10 @@ from tools.core.dataset import Dataset
 from tools.verifiers.pvn.model import PoseVerificationNetwork, PVNConfig, pvn_loss, save_pvn
 
 
+class RunDirError(ValueError):
+    """The run folder cannot be used as asked: it holds another run, or one of another config."""
+
+
 class PVNTrainConfig(BaseModel):
     """Optimisation and sampling settings of a PVN run."""
 
@@ -359,10 +363,16 @@ def train_pvn(
     rng = np.random.default_rng(config.seed)
     step, curve, elapsed = 0, [], 0.0
     last = run_dir / "last.pt" if run_dir is not None else None
+    if not resume and last is not None and last.is_file():
+        # Starting again would overwrite that run's checkpoint (up to an hour of training).
+        raise RunDirError(
+            f"{run_dir} already holds a PVN run ({last.name}): pass --resume to continue it, "
+            "or use another --run-dir"
+        )
     if resume and last is not None and last.is_file():
         state = torch.load(str(last), map_location="cpu", weights_only=True)
         if state["config"] != config.model_dump_json():
-            raise ValueError(f"{last} was written with another config; use a new --run-dir")
+            raise RunDirError(f"{last} was written with another config; use a new --run-dir")
         model.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])
         scheduler.load_state_dict(state["scheduler"])

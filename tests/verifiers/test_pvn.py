@@ -10,7 +10,13 @@ import torch
 
 from agentkit.tool import ToolContext
 from poseagent.verification.augment import perturb_rotation
-from poseagent.verification.pvn_training import PVNData, PVNTrainConfig, split_groups, train_pvn
+from poseagent.verification.pvn_training import (
+    PVNData,
+    PVNTrainConfig,
+    RunDirError,
+    split_groups,
+    train_pvn,
+)
 from tools.core.candidate import PoseCandidate
 from tools.core.dataset import load_dataset
 from tools.core.pose import RelativePose
@@ -170,6 +176,9 @@ def test_training_resumes_from_its_last_checkpoint(tmp_path: Path) -> None:
     assert len(train) == 2 and len(val) == 2  # one whole scene held out
     first = train_pvn(data, train, val, config, run_dir=tmp_path, progress=False, max_seconds=0.0)
     assert first.steps_done == 1 and (tmp_path / "last.pt").is_file()
+    # Without --resume the run folder is not trained over (its checkpoint would be lost).
+    with pytest.raises(RunDirError, match="already holds a PVN run"):
+        train_pvn(data, train, val, config, run_dir=tmp_path, progress=False)
     resumed = train_pvn(data, train, val, config, run_dir=tmp_path, resume=True, progress=False)
     assert resumed.steps_done == config.steps
     assert [c["step"] for c in resumed.curve if "val_loss" in c] == [config.steps]
