@@ -189,6 +189,10 @@ def run_batch(
         for r in dataset.rejected
     ]
     results += [done[pair.pair_id] for pair in pairs if pair.pair_id in done]
+    # Earlier results of pairs outside this selection (a smaller --limit) stay too: resuming
+    # never drops a result.
+    chosen = {pair.pair_id for pair in pairs} | {r.pair_id for r in results}
+    results += [r for pair_id, r in done.items() if pair_id not in chosen]
     todo = [pair for pair in pairs if pair.pair_id not in done]
     # The kept results are rewritten to a new file that replaces the old one in one step, so a
     # kill at any moment leaves either the old results or the new ones, never fewer.

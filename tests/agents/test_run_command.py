@@ -208,6 +208,11 @@ def test_a_batch_resumes_or_starts_over_but_never_overwrites_silently(
     ]
     assert results == ids[:3]
     assert "3 pairs (2 kept from the earlier run, 1 run now)" in (out / "summary.md").read_text()
+    # A smaller selection on resume runs nothing and drops no earlier result.
+    ran.clear()
+    assert main([*base, "--limit", "1", "--resume"]) == 0
+    assert ran == []
+    assert len((out / "results.jsonl").read_text().splitlines()) == 3
     # --overwrite starts over: old results and traces go.
     ran.clear()
     assert main([*base, "--limit", "1", "--overwrite"]) == 0
