@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from typing import Any
 
 import numpy as np
@@ -12,38 +11,7 @@ from pydantic import ValidationError
 
 from policies.fallback import FallbackConfig
 from poseagent.errors import CommandError
-
-
-def positive_int(text: str) -> int:
-    """argparse type: an integer ≥ 1 (counts, limits, workers, folds, threads)."""
-    return _int_at_least(text, 1, "a positive integer")
-
-
-def non_negative_int(text: str) -> int:
-    """argparse type: an integer ≥ 0."""
-    return _int_at_least(text, 0, "an integer ≥ 0")
-
-
-def positive_float(text: str) -> float:
-    """argparse type: a finite number > 0 (time limits, seconds)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}") from None
-    if not math.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"expected a number > 0, got {value:g}")
-    return value
-
-
-def _int_at_least(text: str, low: int, what: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
-    if value < low:
-        raise argparse.ArgumentTypeError(f"expected {what}, got {value}")
-    return value
-
+from tools.core.argtypes import positive_int
 
 POLICY_OPTIONS = {"K": "--K", "tau_R": "--tau-r", "tau_t": "--tau-t"}
 """FallbackConfig field → the command-line option that sets it."""

@@ -34,7 +34,6 @@ from agents.vlm.client import (
     image_tokens,
     resolve_model,
 )
-from poseagent.commands._common import positive_float, positive_int
 from poseagent.commands.run import (
     add_batch_output_options,
     batch_line,
@@ -44,6 +43,7 @@ from poseagent.commands.run import (
     write_summary,
 )
 from poseagent.errors import CommandError
+from tools.core.argtypes import positive_float, positive_int
 from tools.core.pair import ImagePair
 
 BASELINES = ("vlm-ranker", "vlm-ranker-verified", "vlm-coder")

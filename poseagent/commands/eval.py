@@ -5,8 +5,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from poseagent.commands._common import add_policy_options, policy_from_args, positive_int
+from poseagent.commands._common import add_policy_options, policy_from_args
 from poseagent.errors import CommandError
+from tools.core.argtypes import positive_int
 
 
 def run(args: argparse.Namespace) -> int:

@@ -11,9 +11,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from poseagent.commands._common import parse_intrinsics, positive_int, print_json
+from poseagent.commands._common import parse_intrinsics, print_json
 from poseagent.errors import CommandError
 from poseagent.tables.builder import build_table
+from tools.core.argtypes import positive_int
 from tools.core.dataset import DatasetFormatError, load_dataset
 from tools.profilers.images import PROFILE_LONG_SIDE
 from tools.profilers.schema import ABLATIONS, GROUPS, feature_names

@@ -19,8 +19,9 @@ from pathlib import Path
 from typing import Any
 
 from policies.registry import create_planner, planner_names
-from poseagent.commands._common import positive_int, print_json
+from poseagent.commands._common import print_json
 from poseagent.errors import CommandError
+from tools.core.argtypes import positive_int
 from tools.estimators.registry import DEFAULT_ESTIMATORS
 
 DEFAULT_TABLES = Path("data/tables")

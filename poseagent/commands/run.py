@@ -18,11 +18,10 @@ from poseagent.commands._common import (
     add_policy_options,
     parse_intrinsics,
     policy_from_args,
-    positive_float,
-    positive_int,
     print_json,
 )
 from poseagent.errors import CommandError
+from tools.core.argtypes import positive_float, positive_int
 from tools.core.dataset import Dataset, DatasetFormatError, load_dataset
 from tools.core.metrics import FAILURE_ERROR_DEG, summarize_errors
 from tools.core.pair import ImagePair

@@ -6,10 +6,10 @@ import argparse
 from collections import defaultdict
 from pathlib import Path
 
-from poseagent.commands._common import positive_float, positive_int
 from poseagent.errors import CommandError
 from poseagent.tables.builder import EXECUTORS, build_table, read_table
 from poseagent.tables.candidates import CandidateJob, row_error
+from tools.core.argtypes import positive_float, positive_int
 from tools.core.dataset import DatasetFormatError, load_dataset
 from tools.core.metrics import summarize_errors
 

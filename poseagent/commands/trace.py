@@ -25,7 +25,7 @@ from agentkit.errors import TraceFormatError
 from policies.fallback import FallbackConfig
 from policies.registry import create_planner, planner_names
 from policies.route import RoutePlanner
-from poseagent.commands._common import policy_option_error, positive_int
+from poseagent.commands._common import policy_option_error
 from poseagent.errors import CommandError
 from poseagent.traces.audit import AuditReport, audit_paths
 from poseagent.traces.replay import policy_with, replay_summary, replay_trace
@@ -34,6 +34,7 @@ from poseagent.traces.show import render_timeline
 from poseagent.traces.tables import TableExecutor, load_predictions
 from poseagent.traces.truth import GroundTruth
 from poseagent.traces.view import write_page
+from tools.core.argtypes import positive_int
 
 
 def _traces(paths: list[Path]) -> list[Path]:

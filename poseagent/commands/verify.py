@@ -20,15 +20,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from poseagent.commands._common import (
-    non_negative_int,
-    parse_intrinsics,
-    positive_float,
-    positive_int,
-    print_json,
-)
+from poseagent.commands._common import parse_intrinsics, print_json
 from poseagent.errors import CommandError
 from poseagent.verification.pair_cache import DEFAULT_CACHE_ROOT
+from tools.core.argtypes import non_negative_int, positive_float, positive_int
 from tools.core.dataset import PAIRS_FILE, Dataset, DatasetFormatError, load_dataset
 
 if TYPE_CHECKING:

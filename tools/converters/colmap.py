@@ -33,15 +33,14 @@ from tools.converters.common import (
     SourceImage,
     SourceInfo,
     at,
-    non_negative_float,
     parse_floats,
     pinhole_matrix,
-    positive_int,
     relative_from_cam_from_world,
     require_dir,
     require_file,
     write_dataset,
 )
+from tools.core.argtypes import non_negative_float, positive_int
 
 NAME = "colmap"
 TITLE = "a COLMAP sparse reconstruction (cameras/images/points3D, .txt or .bin)"

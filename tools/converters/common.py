@@ -24,6 +24,7 @@ import cv2
 import numpy as np
 from pydantic import ValidationError
 
+from tools.core.argtypes import non_negative_float, positive_int
 from tools.core.dataset import PAIRS_FILE, DatasetFormatError, load_dataset, write_pairs
 from tools.core.pair import ImagePair
 from tools.core.pose import RelativePose, is_rotation, scale_intrinsics
@@ -651,28 +652,6 @@ def intrinsics_matrix(values: Sequence[float]) -> np.ndarray:
     if K[0, 0] <= 0 or K[1, 1] <= 0 or not np.allclose(K[2], [0, 0, 1]):
         raise ConverterError(f"invalid intrinsics {K.tolist()}: need fx, fy > 0, last row 0 0 1")
     return K
-
-
-def positive_int(text: str) -> int:
-    """An integer >= 1."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {value}")
-    return value
-
-
-def non_negative_float(text: str) -> float:
-    """A finite float >= 0."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not np.isfinite(value) or value < 0:
-        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text!r}")
-    return value
 
 
 def add_common_arguments(parser: argparse.ArgumentParser) -> None:

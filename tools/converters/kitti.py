@@ -33,13 +33,13 @@ from tools.converters.common import (
     int_list,
     invert_rigid,
     parse_floats,
-    positive_int,
     relative_from_world_from_cam,
     require_dir,
     require_file,
     rigid_matrix,
     write_dataset,
 )
+from tools.core.argtypes import positive_int
 
 NAME = "kitti"
 TITLE = "KITTI odometry (poses/NN.txt + calib.txt)"

@@ -27,12 +27,12 @@ from tools.converters.common import (
     PairDraft,
     SourceImage,
     SourceInfo,
-    positive_int,
     relative_from_cam_from_world,
     require_file,
     rigid_matrix,
     write_dataset,
 )
+from tools.core.argtypes import positive_int
 
 NAME = "megadepth1500"
 TITLE = "MegaDepth-1500 (LoFTR scene-info .npz)"

@@ -40,13 +40,12 @@ from tools.converters.common import (
     int_list,
     intrinsics_arg,
     intrinsics_matrix,
-    non_negative_float,
     parse_floats,
-    positive_int,
     relative_from_world_from_cam,
     require_dir,
     write_dataset,
 )
+from tools.core.argtypes import non_negative_float, positive_int
 
 NAME = "tum"
 TITLE = "TUM RGB-D (rgb.txt + groundtruth.txt)"
