@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The main job on the bundled sample: sets up the environment if needed, runs PoseAgent on all
 # 54 pairs of poseagent/sample/tum_fr3_office_small, writes traces and a summary under
-# runs/sample/ and prints the result table.
+# runs/sample/ (replacing the previous run there) and prints the result table.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
