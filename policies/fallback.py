@@ -33,11 +33,11 @@ class FallbackConfig(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
     # Maximum predicted rotation error (degrees) for a candidate to be accepted.
-    tau_R: float = Field(2.0, gt=0)
+    tau_R: float = Field(5.0, gt=0)
     # Maximum predicted translation-direction error (degrees) for a candidate to be accepted.
-    tau_t: float = Field(4.0, gt=0)
+    tau_t: float = Field(2.0, gt=0)
     # Most estimators run on one pair (the budget), rank-1 included.
-    K: int = Field(6, ge=1)
+    K: int = Field(4, ge=1)
 
 
 class VerifiedCandidate(BaseModel):

@@ -218,17 +218,20 @@ def _geometric_config(args: argparse.Namespace) -> GeometricTrainConfig:
 
 
 def _augmentation_options(parser: argparse.ArgumentParser) -> None:
+    from poseagent.verification.geometric_training import GeometricTrainConfig
+
+    defaults = GeometricTrainConfig()
     parser.add_argument(
         "--synthetic-per-pair",
         type=non_negative_int,
-        default=0,
+        default=defaults.synthetic_per_pair,
         help="geometric verifier: synthetic candidates around the ground truth per pair "
-        "(default: %(default)s, table candidates only)",
+        "(default: %(default)s)",
     )
     parser.add_argument(
         "--perturbed-per-candidate",
         type=non_negative_int,
-        default=0,
+        default=defaults.perturbed_per_candidate,
         help="geometric verifier: perturbed copies of each table candidate (default: %(default)s)",
     )
 

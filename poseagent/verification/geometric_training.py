@@ -1,17 +1,16 @@
 """Training the geometric verifier: features of table candidates (optionally plus augmented
 ones) → two XGBoost regressors on ``log(1 + e)``.
 
-By default it trains on the table candidates alone. Every row then looks like what the verifier
-is judged on: a real estimator's pose with its own confidence signals. Synthetic candidates
-carry no signals (NaN), and both kinds of augmented candidate have error distributions no
-estimator produces. On the 1,807 development pairs, scene-disjoint, adding them lowered
-Verifier-only AUC@5 from 0.629 to 0.621 and Spearman from 0.88 to 0.80 (BENCHMARKS.md, "Geometric
-verifier: training candidates"). ``synthetic_per_pair`` / ``perturbed_per_candidate`` turn them
-back on, e.g. when there are no tables yet. The PVN keeps its own augmentation (its backbone
-tokens need many candidates per pair to learn from).
-
-Deterministic: the augmentation is seeded per pair, XGBoost runs single-threaded with a fixed
-seed, so ``poseagent verify train`` rewrites the same shipped model from the same inputs.
+By default it trains on the table candidates plus one perturbed copy of each. The table rows
+are what the verifier is judged on: a real estimator's pose with its own confidence signals. The
+perturbed copies keep those signals but move the pose by up to 30° / 45°, so the model learns
+that strong signals do not vouch for the pose: trained on table rows alone it predicted about 3°
+for a pose rotated 45° away, because no real candidate with strong signals is that wrong.
+Synthetic candidates around the ground truth (no estimator, NaN signals) are off by default:
+with them, Verifier-only AUC@5 on the 1,807 development pairs fell from 0.627 to 0.621 and
+Spearman from 0.86 to 0.80 (BENCHMARKS.md, "Geometric verifier: training candidates").
+``synthetic_per_pair`` / ``perturbed_per_candidate`` set both, e.g. synthetic candidates when
+there are no tables yet. The PVN keeps its own augmentation.
 """
 
 from __future__ import annotations
@@ -58,9 +57,9 @@ class GeometricTrainConfig(BaseModel):
     table_weight: float = Field(2.0, ge=0)
     perturbed_weight: float = Field(1.0, ge=0)
     synthetic_weight: float = Field(1.0, ge=0)
-    # Extra candidates per pair (see AugmentConfig): off by default (see the module docstring).
+    # Extra candidates per pair (see AugmentConfig and the module docstring for the defaults).
     synthetic_per_pair: int = Field(0, ge=0)
-    perturbed_per_candidate: int = Field(0, ge=0)
+    perturbed_per_candidate: int = Field(1, ge=0)
     seed: int = 0
     threads: int = Field(1, ge=1)
 

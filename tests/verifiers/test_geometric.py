@@ -267,3 +267,35 @@ def test_shipped_model_ranks_truth_above_a_perturbation_on_the_sample(sample_dir
         assert out.status == "ok" and out.verifier.startswith("geometric/")
         scores.append(max(out.e_R_hat, out.e_t_hat))
     assert scores[0] < scores[1]
+
+
+@pytest.mark.skipif(not packaged_model_path().is_file(), reason="no shipped geometric model")
+def test_shipped_model_flags_a_confident_but_wrong_pose(sample_dir: Path) -> None:
+    """Strong estimator signals must not vouch for a pose the profile's matches contradict: a
+    model trained only on real candidates (where strong signals come with good poses) predicted
+    about 3° for these 30°-off poses."""
+    rng = np.random.default_rng(0)
+    tool = GeometricVerifierTool()
+    predicted = []
+    for pair in load_dataset(sample_dir).pairs[:5]:
+        assert pair.cam1_from_cam0 is not None
+        truth = pair.cam1_from_cam0
+        wrong = RelativePose.from_Rt(perturb_rotation(truth.rotation, 30.0, rng), truth.translation)
+        candidate = PoseCandidate(
+            estimator="aliked_lightglue_1024",
+            status="ok",
+            num_matches=800,
+            num_inliers=600,
+            inlier_ratio=0.75,
+            cam1_from_cam0=wrong,
+        )
+        raw = {
+            "image0": str(pair.image0),
+            "image1": str(pair.image1),
+            "K0": pair.K0,
+            "K1": pair.K1,
+            "candidate": candidate.model_dump(mode="json"),
+        }
+        out = tool.run(tool.parse_input(raw), ToolContext())
+        predicted.append(max(out.e_R_hat, out.e_t_hat))
+    assert float(np.median(predicted)) > 10.0, predicted
