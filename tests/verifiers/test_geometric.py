@@ -23,6 +23,7 @@ from poseagent.verification.geometric_training import (
 )
 from tools.core.candidate import Correspondences, PoseCandidate
 from tools.core.dataset import load_dataset
+from tools.core.pair import ImagePair
 from tools.core.pose import RelativePose
 from tools.profilers import cache
 from tools.profilers.images import pair_from_arrays
@@ -236,36 +237,50 @@ def test_tool_scores_failures_as_failures(synthetic_model: GeometricModel) -> No
     assert missing.status == "failed" and "not found" in missing.message
 
 
+def _shipped_verdict(
+    tool: GeometricVerifierTool,
+    pair: ImagePair,
+    pose: RelativePose,
+    ctx: ToolContext,
+    *,
+    estimator: str,
+    inliers: int,
+) -> float:
+    """The shipped model's predicted max error for ``pose`` on ``pair``, given as a candidate
+    of ``estimator`` with ``inliers`` of 800 matches."""
+    candidate = PoseCandidate(
+        estimator=estimator,
+        status="ok",
+        num_matches=800,
+        num_inliers=inliers,
+        inlier_ratio=inliers / 800,
+        cam1_from_cam0=pose,
+    )
+    raw = {
+        "image0": str(pair.image0),
+        "image1": str(pair.image1),
+        "K0": pair.K0,
+        "K1": pair.K1,
+        "candidate": candidate.model_dump(mode="json"),
+    }
+    out = tool.run(tool.parse_input(raw), ctx)
+    assert out.status == "ok" and out.verifier.startswith("geometric/")
+    return max(out.e_R_hat, out.e_t_hat)
+
+
 @pytest.mark.skipif(not packaged_model_path().is_file(), reason="no shipped geometric model")
 def test_shipped_model_ranks_truth_above_a_perturbation_on_the_sample(sample_dir: Path) -> None:
     pair = load_dataset(sample_dir).pairs[3]
     assert pair.cam1_from_cam0 is not None
-    tool = GeometricVerifierTool()
-    ctx = ToolContext()
+    tool, ctx = GeometricVerifierTool(), ToolContext()
     truth = pair.cam1_from_cam0
     wrong = RelativePose.from_Rt(
         perturb_rotation(truth.rotation, 8.0, np.random.default_rng(0)), truth.translation
     )
-    scores = []
-    for pose in (truth, wrong):
-        candidate = PoseCandidate(
-            estimator="xfeat",
-            status="ok",
-            num_matches=800,
-            num_inliers=500,
-            inlier_ratio=0.6,
-            cam1_from_cam0=pose,
-        )
-        raw = {
-            "image0": str(pair.image0),
-            "image1": str(pair.image1),
-            "K0": pair.K0,
-            "K1": pair.K1,
-            "candidate": candidate.model_dump(mode="json"),
-        }
-        out = tool.run(tool.parse_input(raw), ctx)
-        assert out.status == "ok" and out.verifier.startswith("geometric/")
-        scores.append(max(out.e_R_hat, out.e_t_hat))
+    scores = [
+        _shipped_verdict(tool, pair, pose, ctx, estimator="xfeat", inliers=500)
+        for pose in (truth, wrong)
+    ]
     assert scores[0] < scores[1]
 
 
@@ -273,7 +288,7 @@ def test_shipped_model_ranks_truth_above_a_perturbation_on_the_sample(sample_dir
 def test_shipped_model_flags_a_confident_but_wrong_pose(sample_dir: Path) -> None:
     """Strong estimator signals must not vouch for a pose the profile's matches contradict: a
     model trained only on real candidates (where strong signals come with good poses) predicted
-    about 3° for these 30°-off poses."""
+    about 4° for these 30°-off poses."""
     rng = np.random.default_rng(0)
     tool = GeometricVerifierTool()
     predicted = []
@@ -281,21 +296,9 @@ def test_shipped_model_flags_a_confident_but_wrong_pose(sample_dir: Path) -> Non
         assert pair.cam1_from_cam0 is not None
         truth = pair.cam1_from_cam0
         wrong = RelativePose.from_Rt(perturb_rotation(truth.rotation, 30.0, rng), truth.translation)
-        candidate = PoseCandidate(
-            estimator="aliked_lightglue_1024",
-            status="ok",
-            num_matches=800,
-            num_inliers=600,
-            inlier_ratio=0.75,
-            cam1_from_cam0=wrong,
+        predicted.append(
+            _shipped_verdict(
+                tool, pair, wrong, ToolContext(), estimator="aliked_lightglue_1024", inliers=600
+            )
         )
-        raw = {
-            "image0": str(pair.image0),
-            "image1": str(pair.image1),
-            "K0": pair.K0,
-            "K1": pair.K1,
-            "candidate": candidate.model_dump(mode="json"),
-        }
-        out = tool.run(tool.parse_input(raw), ToolContext())
-        predicted.append(max(out.e_R_hat, out.e_t_hat))
     assert float(np.median(predicted)) > 10.0, predicted
