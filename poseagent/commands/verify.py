@@ -165,7 +165,7 @@ def _floats(text: str, count: int, name: str) -> np.ndarray:
 def pair_command(args: argparse.Namespace) -> int:
     from agentkit.tool import ToolContext
     from tools.core.candidate import PoseCandidate
-    from tools.core.pose import RelativePose, project_to_rotation
+    from tools.core.pose import RelativePose, is_rotation, project_to_rotation
     from tools.verifiers.registry import create_verifier
 
     if len(args.images) != 2 or args.K0 is None or args.K1 is None:
@@ -173,8 +173,9 @@ def pair_command(args: argparse.Namespace) -> int:
     given = _floats(args.R, 9, "--R").reshape(3, 3)
     # Printed rotations are rounded, so a near-rotation is projected back onto SO(3); anything
     # farther is a wrong input, not rounding, and is refused rather than silently replaced.
-    if np.linalg.norm(given.T @ given - np.eye(3)) > 1e-2 or np.linalg.det(given) <= 0:
-        raise CommandError("--R: not a rotation matrix (R^T R != I or det(R) <= 0)")
+    # (3e-3 per entry keeps the bound at most the 1e-2 Frobenius distance first used here.)
+    if not is_rotation(given, tol=3e-3):
+        raise CommandError("--R: not a rotation matrix (R^T R != I or det(R) != 1)")
     R = project_to_rotation(given)
     t = _floats(args.t, 3, "--t")
     if not np.all(np.isfinite(t)) or np.linalg.norm(t) < 1e-12:

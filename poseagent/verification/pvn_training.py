@@ -363,13 +363,13 @@ def train_pvn(
     rng = np.random.default_rng(config.seed)
     step, curve, elapsed = 0, [], 0.0
     last = run_dir / "last.pt" if run_dir is not None else None
-    if not resume and last is not None and last.is_file():
-        # Starting again would overwrite that run's checkpoint (up to an hour of training).
-        raise RunDirError(
-            f"{run_dir} already holds a PVN run ({last.name}): pass --resume to continue it, "
-            "or use another --run-dir"
-        )
-    if resume and last is not None and last.is_file():
+    if last is not None and last.is_file():
+        if not resume:
+            # Starting again would overwrite that run's checkpoint (up to an hour of training).
+            raise RunDirError(
+                f"{run_dir} already holds a PVN run ({last.name}): pass --resume to continue "
+                "it, or use another --run-dir"
+            )
         state = torch.load(str(last), map_location="cpu", weights_only=True)
         if state["config"] != config.model_dump_json():
             raise RunDirError(f"{last} was written with another config; use a new --run-dir")

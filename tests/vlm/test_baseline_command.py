@@ -140,13 +140,13 @@ def test_a_resumed_baseline_pays_only_for_the_pairs_still_to_run(
     transport = _always(fake_text('{"ranking": ["orb_teblid", "sift"]}'))
     _install(monkeypatch, transport)
     out = tmp_path / "vlm-ranker"
-    lines = (sample_dir / "pairs.jsonl").read_text().splitlines()
+    # An earlier run that did the first pair only.
+    record = json.loads((sample_dir / "pairs.jsonl").read_text().splitlines()[0])
+    record["image0"] = str(sample_dir / record["image0"])
+    record["image1"] = str(sample_dir / record["image1"])
     first = tmp_path / "first"
     first.mkdir()
-    for record in map(json.loads, lines[:1]):  # an earlier run that did the first pair only
-        record["image0"] = str(sample_dir / record["image0"])
-        record["image1"] = str(sample_dir / record["image1"])
-        (first / "pairs.jsonl").write_text(json.dumps(record) + "\n")
+    (first / "pairs.jsonl").write_text(json.dumps(record) + "\n")
     assert _run(first, out, "vlm-ranker") == 0
     assert transport.calls == 1
     assert _run(sample_dir, out, "vlm-ranker") == 2  # results there: refused, no call made

@@ -29,6 +29,7 @@ import numpy as np
 
 from agentkit.tool import ToolContext
 from tools.core.metrics import FAILURE_ERROR_DEG
+from tools.core.pose import RelativePose
 from tools.profilers.base import ProfilerTool
 from tools.verifiers.base import VerifierTool, VerifyInput
 from tools.verifiers.evidence import gather_evidence
@@ -238,15 +239,13 @@ class GeometricVerifierTool(VerifierTool):
         return peers
 
     def note_verified(self, args: VerifyInput, ctx: ToolContext) -> None:
-        """The candidate becomes a peer of the pair's later candidates, as if verified here."""
+        """The candidate becomes a peer of the pair's later candidates, as if verified here
+        (once: a candidate verified twice is not its own peer)."""
         pose = args.candidate.cam1_from_cam0
         if not args.candidate.ok or pose is None:
             return
         known = self.peers(args, ctx)
-        if not any(
-            np.array_equal(R, pose.rotation) and np.array_equal(t, pose.translation)
-            for R, t in known
-        ):
+        if not any(_is_pose(R, t, pose) for R, t in known):
             known.append((pose.rotation, pose.translation))
 
     def predict(self, args: VerifyInput, ctx: ToolContext) -> tuple[float, float, float]:
@@ -254,13 +253,8 @@ class GeometricVerifierTool(VerifierTool):
         candidate = args.candidate
         assert candidate.cam1_from_cam0 is not None  # run() only calls predict for ok ones
         pose = candidate.cam1_from_cam0
-        known = self.peers(args, ctx)
         # A candidate verified twice must not count as its own peer.
-        others = [
-            (R, t)
-            for R, t in known
-            if not (np.array_equal(R, pose.rotation) and np.array_equal(t, pose.translation))
-        ]
+        others = [(R, t) for R, t in self.peers(args, ctx) if not _is_pose(R, t, pose)]
         signals = CandidateSignals(
             estimator=candidate.estimator,
             num_matches=candidate.num_matches,
@@ -269,7 +263,11 @@ class GeometricVerifierTool(VerifierTool):
             mean_match_score=candidate.mean_match_score,
         )
         features = candidate_features(prepared, pose.rotation, pose.translation, signals, others)
-        if len(others) == len(known):
-            known.append((pose.rotation, pose.translation))
+        self.note_verified(args, ctx)
         e_R, e_t = self.model.predict(features[None])
         return float(e_R[0]), float(e_t[0]), pair_time
+
+
+def _is_pose(R: np.ndarray, t: np.ndarray, pose: RelativePose) -> bool:
+    """Whether the peer ``(R, t)`` is exactly ``pose``."""
+    return np.array_equal(R, pose.rotation) and np.array_equal(t, pose.translation)
