@@ -99,10 +99,15 @@ class StrategyOutcome:
     errors: np.ndarray
     executed: np.ndarray
     seconds: np.ndarray
+    # The estimator (column) whose candidate was returned, where the strategy records it.
+    chosen: np.ndarray | None = None
 
     def take(self, pairs: np.ndarray) -> StrategyOutcome:
         """The outcome on a subset of the pairs (a boolean mask or indices)."""
-        return StrategyOutcome(self.errors[pairs], self.executed[pairs], self.seconds[pairs])
+        chosen = None if self.chosen is None else self.chosen[pairs]
+        return StrategyOutcome(
+            self.errors[pairs], self.executed[pairs], self.seconds[pairs], chosen
+        )
 
 
 def run_policy(inputs: PolicyInputs, routes: np.ndarray, config: FallbackConfig) -> StrategyOutcome:
@@ -111,6 +116,7 @@ def run_policy(inputs: PolicyInputs, routes: np.ndarray, config: FallbackConfig)
     errors = np.empty(n_pairs)
     executed = np.empty(n_pairs, dtype=np.int64)
     seconds = np.empty(n_pairs)
+    chosen = np.empty(n_pairs, dtype=np.int64)
     step_R, step_t = inputs.route_predictions(routes)
     for p in range(n_pairs):
         verified: list[VerifiedCandidate] = []
@@ -128,10 +134,11 @@ def run_policy(inputs: PolicyInputs, routes: np.ndarray, config: FallbackConfig)
                 break
         assert decision.chosen is not None
         ran = routes[p, : len(verified)]
-        errors[p] = inputs.errors[p, routes[p, decision.chosen]]
+        chosen[p] = routes[p, decision.chosen]
+        errors[p] = inputs.errors[p, chosen[p]]
         executed[p] = len(verified)
         seconds[p] = inputs.seconds[p, ran].sum()
-    return StrategyOutcome(errors, executed, seconds)
+    return StrategyOutcome(errors, executed, seconds, chosen)
 
 
 def verifier_only(inputs: PolicyInputs) -> StrategyOutcome:

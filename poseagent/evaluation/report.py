@@ -123,6 +123,7 @@ def build_inputs(
         "inputs": inputs,
         "learned": learned[keep],
         "fixed": fixed[keep],
+        "keys": [keys[i] for i in keep],  # "dataset/pair_id" per scored pair
         "datasets": np.array(data.datasets)[keep],
         "folds": folds[keep],
         "profile_seconds": np.array([profile_s.get(keys[i], np.nan) for i in keep]),

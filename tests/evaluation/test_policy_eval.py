@@ -35,6 +35,8 @@ def test_policy_accepts_rank1_or_runs_on() -> None:
     assert outcome.errors.tolist() == [1.0, 2.0]
     assert outcome.executed.tolist() == [1, 2]
     assert outcome.seconds.tolist() == [1.0, 3.0]
+    assert outcome.chosen is not None and outcome.chosen.tolist() == [0, 1]  # a, then b
+    assert outcome.take(np.array([1])).chosen.tolist() == [1]  # type: ignore[union-attr]
 
 
 def test_budget_one_is_rank1() -> None:
