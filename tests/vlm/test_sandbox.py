@@ -44,7 +44,12 @@ def test_an_infinite_loop_is_stopped(sandbox: Sandbox) -> None:
     assert time.perf_counter() - started < FAST.wall_time_s + 3
 
 
-def test_a_memory_hog_hits_the_memory_limit(sandbox: Sandbox) -> None:
+def test_a_memory_hog_hits_the_memory_limit(sample_pair: ImagePair) -> None:
+    # The hog zero-fills ~1 GiB before the limit stops it: well under a second normally, but on
+    # a loaded machine the page faults once took over FAST's 2 CPU seconds, and the CPU limit
+    # (correctly reported as such) fired first. This test is about memory, so CPU gets room.
+    limits = SandboxLimits(wall_time_s=30.0, cpu_time_s=20, memory_bytes=1024**3)
+    sandbox = Sandbox({"image0.png": sample_pair.image0}, limits)
     result = sandbox.run("hog = []\nwhile True:\n    hog.append(bytearray(50_000_000))")
     assert result.exit_code != 0 and "MemoryError" in result.stderr, (
         result.exit_code,
