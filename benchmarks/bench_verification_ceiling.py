@@ -42,7 +42,6 @@ Examples (what BENCHMARKS.md reports; 5–20 s of estimator time per pair on one
 from __future__ import annotations
 
 import argparse
-import csv
 import os
 import random
 import sys
@@ -54,7 +53,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pyarrow.parquet as pq
 
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
@@ -63,10 +61,13 @@ if str(ROOT) not in sys.path:
 from policies.fallback import FallbackConfig  # noqa: E402
 from poseagent.evaluation.policy_eval import run_policy  # noqa: E402
 from poseagent.evaluation.report import build_inputs  # noqa: E402
-from poseagent.tables.builder import configure_threads  # noqa: E402
-from poseagent.tables.candidates import row_error  # noqa: E402
+from poseagent.tables.builder import configure_threads, read_table  # noqa: E402
+from poseagent.tables.candidates import row_error, row_pose  # noqa: E402
+from poseagent.tables.report import CANDIDATES_FILE, complete_pairs, set_figures  # noqa: E402
+from poseagent.traces.tables import load_predictions  # noqa: E402
 from poseagent.verification.pair_cache import safe_name  # noqa: E402
 from poseagent.verification.replay import REPLAY_DIR  # noqa: E402
+from tools.core.argtypes import positive_int  # noqa: E402
 from tools.core.dataset import load_dataset  # noqa: E402
 from tools.core.metrics import pose_auc, pose_errors  # noqa: E402
 from tools.core.pair import ImagePair  # noqa: E402
@@ -200,9 +201,9 @@ def analyse_pair(
     assert truth is not None
     errors = {name: row_error(row) for name, row in rows.items()}
     poses = {
-        name: (np.asarray(row["R"], float).reshape(3, 3), np.asarray(row["t"], float))
+        name: (pose.rotation, pose.translation)
         for name, row in rows.items()
-        if row["status"] == "ok"
+        if row["status"] == "ok" and (pose := row_pose(row)) is not None
     }
     if not poses:
         return None
@@ -219,14 +220,13 @@ def analyse_pair(
 
     costs: dict[str, dict[str, float]] = {s: {} for s in SELECTION_COSTS}
     for name, (R, t) in poses.items():
-        others = [other for other in inliers if other != name]
-        per_other = []
-        for other in others:
-            e = _sampson_mrad(R, t, *inliers[other])
-            per_other.append(float(np.mean(np.minimum(e, TRUNCATE_MRAD))))
+        by_source = {o: _sampson_mrad(R, t, x0, x1) for o, (x0, x1) in inliers.items()}
+        per_other = [
+            float(np.mean(np.minimum(e, TRUNCATE_MRAD))) for o, e in by_source.items() if o != name
+        ]
         costs[CONSENSUS][name] = float(np.mean(per_other)) if per_other else np.inf
         # The cheats use every estimator's GT-consistent inliers, its own included.
-        good = [e[gt_error[o] < GT_INLIER_MRAD] for o, e in _all_errors(R, t, inliers).items()]
+        good = [e[gt_error[o] < GT_INLIER_MRAD] for o, e in by_source.items()]
         pooled = np.concatenate(good) if good else np.zeros(0)
         costs[CHEAT_TRUNCATED][name] = (
             float(np.mean(np.minimum(pooled, TRUNCATE_MRAD))) if pooled.size else np.inf
@@ -281,27 +281,6 @@ def analyse_pair(
     return PairResult(dataset, picked, gt_worse, errors[best_standalone], mismatch)
 
 
-def _all_errors(
-    R: np.ndarray, t: np.ndarray, inliers: dict[str, tuple[np.ndarray, np.ndarray]]
-) -> dict[str, np.ndarray]:
-    return {name: _sampson_mrad(R, t, x0, x1) for name, (x0, x1) in inliers.items()}
-
-
-def read_predictions(path: Path | None) -> dict[tuple[str, str], float]:
-    """``(dataset/pair, estimator) -> max(ê_R, ê_t)`` of the geometric verifier, out of fold."""
-    if path is None:
-        return {}
-    out = {}
-    with path.open() as f:
-        for row in csv.DictReader(f):
-            try:
-                value = max(float(row["geometric_e_R_hat"]), float(row["geometric_e_t_hat"]))
-            except ValueError:
-                continue
-            out[(row["pair"], row["estimator"])] = value
-    return out
-
-
 def agent_choices(tables: Path, predictions: Path) -> dict[str, tuple[list[str], str]]:
     """``dataset/pair -> (estimators run, estimator returned)`` for PoseAgent with the default
     policy, replayed over the tables exactly as ``poseagent eval`` does (out-of-fold ranker,
@@ -316,23 +295,6 @@ def agent_choices(tables: Path, predictions: Path) -> dict[str, tuple[list[str],
         key: ([names[e] for e in routes[i, : outcome.executed[i]]], names[outcome.chosen[i]])
         for i, key in enumerate(result["keys"])
     }
-
-
-def table_rows(tables: Path, dataset: str) -> dict[str, dict[str, dict[str, Any]]]:
-    by_pair: dict[str, dict[str, dict[str, Any]]] = {}
-    for row in pq.read_table(tables / dataset / "candidates.parquet").to_pylist():
-        by_pair.setdefault(row["pair_id"], {})[row["estimator"]] = row
-    return by_pair
-
-
-def best_standalone_of(by_pair: dict[str, dict[str, dict[str, Any]]]) -> str:
-    """The estimator with the best AUC@5 over the whole set (as the tables' report names it)."""
-    names = sorted({name for rows in by_pair.values() for name in rows})
-    scores = {
-        name: pose_auc([row_error(rows[name]) for rows in by_pair.values()], [5.0])[0]
-        for name in names
-    }
-    return max(names, key=lambda name: (scores[name], name))
 
 
 def _auc5(values: Sequence[float]) -> str:
@@ -379,7 +341,7 @@ def main() -> int:
     parser.add_argument("--tables", type=Path, default=Path("data/tables"))
     parser.add_argument("--data", type=Path, default=Path("../shared/data"))
     parser.add_argument("--set", dest="sets", action="append", required=True)
-    parser.add_argument("--pairs-per-set", type=int, default=150)
+    parser.add_argument("--pairs-per-set", type=positive_int, default=150)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--cache", type=Path, default=Path("runs/verification_ceiling"))
     parser.add_argument("--predictions", type=Path, help="poseagent verify eval's predictions.csv")
@@ -389,25 +351,26 @@ def main() -> int:
         help="also PoseAgent's choice (default policy, replayed from --predictions), as is "
         "and refined on the inliers of the estimators it ran",
     )
-    parser.add_argument("--workers", type=int, default=1)
+    parser.add_argument("--workers", type=positive_int, default=1)
     parser.add_argument(
         "--cached-only", action="store_true", help="analyse the cached pairs, run nothing"
     )
     parser.add_argument("--markdown", type=Path, help="also write the report here")
     args = parser.parse_args()
+    if args.agent and args.predictions is None:
+        parser.error("--agent replays PoseAgent from --predictions: pass it too")
 
+    table = {s: read_table(args.tables / s / CANDIDATES_FILE) for s in args.sets}
+    names = sorted({row["estimator"] for s in args.sets for row in table[s]})
+    rows = {s: complete_pairs(table[s], names) for s in args.sets}
     samples = {s: sample_pairs(args.data, s, args.pairs_per_set, args.seed) for s in args.sets}
-    rows = {s: table_rows(args.tables, s) for s in args.sets}
-    names = sorted({name for by_pair in rows.values() for r in by_pair.values() for name in r})
     if not args.cached_only:
         jobs = [(s, p, cache_path(args.cache, s, p)) for s in args.sets for p in samples[s]]
         collect(jobs, names, args.workers)
 
-    if args.agent and args.predictions is None:
-        parser.error("--agent replays PoseAgent from --predictions: pass it too")
-    predictions = read_predictions(args.predictions)
+    predictions = load_predictions(args.predictions) if args.predictions else {}
     agent = agent_choices(args.tables, args.predictions) if args.agent else {}
-    best = {s: best_standalone_of(rows[s]) for s in args.sets}
+    best = {s: set_figures(s, table[s], names, len(rows[s])).best_single.name for s in args.sets}
     results = []
     for s in args.sets:
         for pair in samples[s]:
@@ -417,7 +380,7 @@ def main() -> int:
             pair_rows = rows[s][pair.pair_id]
             key = f"{s}/{pair.pair_id}"
             predicted = (
-                {n: predictions[(key, n)] for n in pair_rows if (key, n) in predictions}
+                {n: max(predictions[(key, n)]) for n in pair_rows if (key, n) in predictions}
                 if predictions
                 else None
             )
